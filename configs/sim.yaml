@@ -1,0 +1,42 @@
+# Simulation configuration: rendered camera, simulated Go2 on loopback Zenoh.
+# Every key is optional; omitted keys take the defaults documented in go2_safety/config/.
+# Units: metres [m], seconds [s], radians [rad].
+name: sim
+
+arena:
+  origin: [0.0, 0.0]          # lower-left corner of the grid in the world [m]
+  size: [3.6, 3.6]            # grid extent x, y [m] (120 x 120 cells at 0.03 m)
+  resolution: 0.03            # cell size [m/cell]
+  safe_region: [0.05, 0.05, 3.55, 3.55]   # walls bound this rectangle (xmin, ymin, xmax, ymax) [m]
+  goal: [1.75, 2.75]          # hold position of the paper's experiment [m]
+
+footprint:                    # Go2 body, inflated: a = margin*L/2, b = margin*W/2
+  length: 0.74                # L [m]
+  width: 0.37                 # W [m]
+  margin: 1.35                # m [-]
+  exponent: 2.0               # superellipse p [-]
+  yaw_conservative: true      # cover every yaw (single-integrator planner has no yaw)
+
+camera:
+  source: sim                 # frames rendered from the simulated world
+  width: 640                  # [px]
+  height: 480                 # [px]
+  fps: 60.0                   # [1/s]
+
+controller:
+  kind: mpc-dcbf              # mpc-dcbf | mpc (alpha = 0) | dcbf-op (safety filter)
+  horizon: 20                 # N [steps]
+  dt: 0.05                    # [s]
+  alpha: 0.8                  # DCBF decay [-], in [0, 1)
+  v_max: 1.5                  # input bound per axis [m/s]
+
+bridge:
+  mode: peer
+  listen: []
+  connect: ["tcp/127.0.0.1:7447"]   # loopback: the simulated Go2 listens here
+  rate_hz: 100.0              # Move stream rate [Hz]
+  stale_s: 0.2                # stop when the planner is silent this long [s]
+
+recording:
+  enabled: true
+  out_dir: out/recordings

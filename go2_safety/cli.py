@@ -1,0 +1,125 @@
+"""The ``go2-safety`` command line.
+
+Each feature module contributes its subcommands through a ``register(reg)`` function that
+receives a :class:`Registry`; this file only builds the parser and dispatches. Feature
+modules are imported when the parser is built (not at package import), so a missing
+optional module does not break the other commands.
+
+A command handler takes the parsed ``argparse.Namespace`` and returns an exit code.
+Library errors (``Go2SafetyError``) are printed as one clear message with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Callable, Sequence
+
+from go2_safety import __version__
+from go2_safety.errors import Go2SafetyError
+from go2_safety.logsetup import configure_logging
+
+log = logging.getLogger(__name__)
+
+#: Modules that define ``register(reg: Registry)``. Modules not yet present are skipped.
+COMMAND_MODULES: tuple[str, ...] = (
+    "go2_safety.config_cli",
+    "poisson_h.cli",
+    "go2_safety.planning.cli",
+    "go2_safety.theory.cli",
+    "go2_safety.recording.cli",
+    "perception.cli",
+    "bridge.cli",
+    "go2_safety.experiment.cli",
+)
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+class Registry:
+    """Hands out subparsers: top-level commands and the ``bench`` / ``paper`` / ``config`` groups."""
+
+    def __init__(self, root: argparse._SubParsersAction) -> None:
+        self._root = root
+        self._groups: dict[str, argparse._SubParsersAction] = {}
+
+    def command(self, name: str, help: str, handler: Handler) -> argparse.ArgumentParser:
+        """A top-level command ``go2-safety NAME``."""
+        parser = self._root.add_parser(name, help=help, description=help)
+        parser.set_defaults(handler=handler)
+        return parser
+
+    def group_command(self, group: str, name: str, help: str, handler: Handler) -> argparse.ArgumentParser:
+        """A command ``go2-safety GROUP NAME`` (groups: bench, paper, config, ...)."""
+        if group not in self._groups:
+            gp = self._root.add_parser(group, help=f"{group} commands")
+            gp.set_defaults(handler=lambda args, gp=gp: (gp.print_help(), 2)[1])
+            self._groups[group] = gp.add_subparsers(dest=f"{group}_command", metavar="COMMAND")
+        parser = self._groups[group].add_parser(name, help=help, description=help)
+        parser.set_defaults(handler=handler)
+        return parser
+
+    def bench(self, name: str, help: str, handler: Handler) -> argparse.ArgumentParser:
+        """``go2-safety bench NAME``: prints one JSON object with ``--json``."""
+        parser = self.group_command("bench", name, help, handler)
+        parser.add_argument("--json", action="store_true", help="print one JSON object (last line)")
+        return parser
+
+    def paper(self, name: str, help: str, handler: Handler) -> argparse.ArgumentParser:
+        """``go2-safety paper NAME``: reproduces a figure of the paper."""
+        parser = self.group_command("paper", name, help, handler)
+        parser.add_argument("--out", default="out/paper", help="output folder for PNG and JSON")
+        parser.add_argument("--json", action="store_true", help="print one JSON object (last line)")
+        return parser
+
+
+def _module_available(name: str) -> bool:
+    try:
+        importlib.import_module(name)
+    except ModuleNotFoundError as err:
+        # Only "this command module does not exist yet" is tolerated; a missing
+        # dependency inside an existing module is a real error.
+        if err.name is not None and (name == err.name or name.startswith(err.name + ".")):
+            return False
+        raise
+    return True
+
+
+def build_parser(modules: Sequence[str] = COMMAND_MODULES) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="go2-safety",
+        description="MPC+DCBF safety for a Unitree Go2 around moving obstacles.",
+    )
+    parser.add_argument("--version", action="version", version=f"go2-safety {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="debug logging")
+    parser.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    reg = Registry(sub)
+    for name in modules:
+        if _module_available(name):
+            importlib.import_module(name).register(reg)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    configure_logging(args.verbose, args.quiet)
+    handler: Handler | None = getattr(args, "handler", None)
+    if handler is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(handler(args) or 0)
+    except Go2SafetyError as err:
+        print(f"go2-safety: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("go2-safety: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""Base class and helpers shared by every configuration section.
+
+Sections are frozen pydantic models that forbid unknown keys. Each field documents its
+unit in its description (``[m]``, ``[s]``, ``[rad]``, ``[m/s]``). Validation happens once,
+at load; errors are re-raised as :class:`go2_safety.errors.ConfigError` naming the field
+path, e.g. ``controller.alpha: Input should be less than 1 (got 1.2)``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from go2_safety.errors import ConfigError
+
+
+class Section(BaseModel):
+    """A frozen, strictly-keyed configuration section."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+
+
+PositiveFloat = Annotated[float, Field(gt=0.0)]
+NonNegFloat = Annotated[float, Field(ge=0.0)]
+Vec2 = tuple[float, float]
+
+
+def format_validation_error(err: ValidationError, source: str = "config") -> ConfigError:
+    """Turn a pydantic error into a ConfigError whose lines name each bad field."""
+    lines = []
+    for item in err.errors():
+        path = ".".join(str(p) for p in item["loc"]) or "<root>"
+        msg = item["msg"]
+        if item["type"] == "extra_forbidden":
+            msg = "unknown key (check the spelling; see configs/sim.yaml for every key)"
+        got = item.get("input")
+        suffix = "" if item["type"] in ("extra_forbidden", "missing") else f" (got {got!r})"
+        lines.append(f"{path}: {msg}{suffix}")
+    return ConfigError(f"{source}: invalid configuration\n  " + "\n  ".join(lines))

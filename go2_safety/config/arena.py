@@ -1,0 +1,60 @@
+"""Arena and occupancy-grid geometry, robot footprint."""
+
+from __future__ import annotations
+
+from pydantic import Field, model_validator
+
+from go2_safety.config._base import PositiveFloat, Section, Vec2
+
+
+class ArenaConfig(Section):
+    """The floor area seen by the camera and the grid laid on it.
+
+    Axis convention (used everywhere): world x to the right, y up (away from the camera's
+    bottom image edge), metres. Grid cell (row i, col j) has its centre at
+    x = origin_x + (j + 0.5) * resolution, y = origin_y + (rows - 1 - i + 0.5) * resolution,
+    i.e. row 0 is the top of the image (largest y), as in the camera image.
+    """
+
+    origin: Vec2 = Field((0.0, 0.0), description="world position of the grid's lower-left corner [m]")
+    size: tuple[PositiveFloat, PositiveFloat] = Field((3.6, 3.6), description="grid extent (x, y) [m]")
+    resolution: PositiveFloat = Field(0.03, description="cell edge length [m/cell]")
+    safe_region: tuple[float, float, float, float] = Field(
+        (0.05, 0.05, 3.55, 3.55),
+        description="rectangular safe region (xmin, ymin, xmax, ymax) bounded by the walls [m]",
+    )
+    goal: Vec2 = Field((1.75, 2.75), description="position the robot holds (paper Sec. V) [m]")
+
+    @model_validator(mode="after")
+    def _check(self) -> "ArenaConfig":
+        xmin, ymin, xmax, ymax = self.safe_region
+        if not (xmin < xmax and ymin < ymax):
+            raise ValueError("safe_region must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax")
+        ox, oy = self.origin
+        if xmin < ox or ymin < oy or xmax > ox + self.size[0] or ymax > oy + self.size[1]:
+            raise ValueError("safe_region must lie inside the grid (origin .. origin + size)")
+        gx, gy = self.goal
+        if not (xmin < gx < xmax and ymin < gy < ymax):
+            raise ValueError("goal must lie inside safe_region")
+        if min(self.size) / self.resolution < 8:
+            raise ValueError("grid must be at least 8 cells on a side: lower resolution or enlarge size")
+        return self
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Grid shape (rows, cols) = (ny, nx)."""
+        return (int(round(self.size[1] / self.resolution)), int(round(self.size[0] / self.resolution)))
+
+
+class FootprintConfig(Section):
+    """Superellipse robot footprint |x/a|^p + |y/b|^p <= 1 with a = margin*L/2, b = margin*W/2."""
+
+    length: PositiveFloat = Field(0.74, description="body length L (Go2) [m]")
+    width: PositiveFloat = Field(0.37, description="body width W (Go2) [m]")
+    margin: float = Field(1.35, ge=1.0, le=3.0, description="inflation factor m [-]")
+    exponent: float = Field(2.0, ge=1.0, le=10.0, description="superellipse exponent p [-]")
+    yaw_conservative: bool = Field(
+        True,
+        description="buffer with the footprint swept over every yaw (for the yaw-free single-integrator planner)",
+    )
+    yaw_slices: int = Field(1, ge=1, le=36, description="number of yaw slices when not yaw_conservative [-]")

@@ -1,0 +1,63 @@
+"""Robot link: Zenoh session, key expressions, command streaming, watchdog, e-stop."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from go2_safety.config._base import PositiveFloat, Section
+
+
+class EStopConfig(Section):
+    enabled: bool = Field(False, description="watch a CAN e-stop heartbeat")
+    interface: str = Field("socketcan", description="python-can interface ('socketcan', 'virtual', ...)")
+    channel: str = Field("can0", description="python-can channel")
+    arbitration_id: int = Field(0x0E5, ge=0, le=0x1FFFFFFF, description="heartbeat frame id")
+    period_s: PositiveFloat = Field(0.02, description="expected heartbeat period [s]")
+    timeout_s: PositiveFloat = Field(0.1, description="heartbeat lost after this [s]")
+    pressed_byte: int = Field(0, ge=0, le=7, description="byte holding the pressed bit")
+    pressed_bit: int = Field(0, ge=0, le=7, description="bit set while pressed")
+    action: Literal["damp", "stop_move"] = Field("damp", description="request sent on e-stop")
+
+
+class TlsConfig(Section):
+    root_ca_certificate: str = Field("", description="PEM file of the CA")
+    listen_certificate: str = Field("", description="PEM certificate presented when listening")
+    listen_private_key: str = Field("", description="PEM key for listen_certificate")
+    connect_certificate: str = Field("", description="PEM certificate presented when connecting (mTLS)")
+    connect_private_key: str = Field("", description="PEM key for connect_certificate")
+    enable_mtls: bool = Field(False, description="require client certificates")
+
+
+class BridgeConfig(Section):
+    mode: Literal["peer", "client"] = Field("peer", description="Zenoh session mode")
+    listen: tuple[str, ...] = Field((), description="Zenoh listen endpoints, e.g. tcp/127.0.0.1:7447")
+    connect: tuple[str, ...] = Field(("tcp/127.0.0.1:7447",), description="Zenoh connect endpoints")
+    key_preset: Literal["zenoh-bridge-dds", "zenoh-bridge-ros2dds", "custom"] = Field(
+        "zenoh-bridge-dds", description="default key expressions for the bridge in use"
+    )
+    scope: str = Field("", description="zenoh-bridge-dds --scope prefix (empty: none)")
+    request_key: str = Field("", description="override of the request key (empty: from preset)")
+    response_key: str = Field("", description="override of the response key (empty: from preset)")
+    state_key: str = Field("", description="override of the state key (empty: from preset)")
+    rate_hz: PositiveFloat = Field(100.0, description="Move streaming rate [Hz]")
+    stale_s: PositiveFloat = Field(0.2, description="planner command older than this -> stop [s]")
+    state_stale_s: PositiveFloat = Field(0.2, description="robot state older than this -> stop [s]")
+    vx_limit: tuple[float, float] = Field((-1.5, 1.5), description="body vx command range [m/s]")
+    vy_limit: tuple[float, float] = Field((-1.0, 1.0), description="body vy command range [m/s]")
+    vyaw_limit: tuple[float, float] = Field((-2.0, 2.0), description="yaw rate command range [rad/s]")
+    accel_limit: PositiveFloat = Field(4.0, description="command change limit [m/s^2]")
+    insecure: bool = Field(False, description="allow listening on all interfaces without TLS")
+    tls: TlsConfig | None = Field(None, description="TLS/mTLS settings (None: plain TCP)")
+    estop: EStopConfig = Field(default_factory=EStopConfig)
+
+    @model_validator(mode="after")
+    def _check(self) -> "BridgeConfig":
+        for name in ("vx_limit", "vy_limit", "vyaw_limit"):
+            lo, hi = getattr(self, name)
+            if not lo <= 0.0 <= hi:
+                raise ValueError(f"{name} must contain 0 as (low, high) with low <= 0 <= high")
+        if not (self.listen or self.connect):
+            raise ValueError("give at least one listen or connect endpoint")
+        return self

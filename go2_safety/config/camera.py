@@ -1,0 +1,47 @@
+"""Overhead camera: source, image size, intrinsics and the pixel -> floor homography."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from go2_safety.config._base import PositiveFloat, Section, Vec2
+
+
+class FloorPoint(Section):
+    """One calibration correspondence."""
+
+    pixel: Vec2 = Field(description="image position (u right, v down) [px]")
+    floor: Vec2 = Field(description="world floor position (x, y) [m]")
+
+
+class CameraConfig(Section):
+    source: Literal["sim", "mcap", "opencv", "zenoh"] = Field("sim", description="where frames come from")
+    uri: str = Field("", description="mcap file, OpenCV device index / file / RTSP URL, or Zenoh key expression")
+    topic: str = Field("/camera/image", description="image topic (mcap) ")
+    width: int = Field(640, ge=16, le=8192, description="image width [px]")
+    height: int = Field(480, ge=16, le=8192, description="image height [px]")
+    fps: PositiveFloat = Field(60.0, description="nominal frame rate [1/s]")
+    stale_s: PositiveFloat = Field(0.1, description="a frame older than this is stale [s]")
+    intrinsics: tuple[float, float, float, float] | None = Field(
+        None, description="pinhole (fx, fy, cx, cy) [px]; None = no undistortion"
+    )
+    distortion: tuple[float, ...] = Field((), description="OpenCV distortion coefficients (k1, k2, p1, p2[, k3]) [-]")
+    homography: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]] | None = Field(
+        None, description="3x3 pixel -> floor homography (maps (u, v, 1) to (x, y, 1) up to scale)"
+    )
+    floor_points: tuple[FloorPoint, ...] = Field((), description="calibration points (>= 4) used when homography is None")
+    mount_height: PositiveFloat = Field(3.2, description="simulated camera height above the floor [m]")
+    mount_xy: Vec2 = Field((1.8, 1.8), description="simulated camera position above the floor (x, y) [m]")
+    jpeg_quality: int = Field(90, ge=10, le=100, description="JPEG quality of rendered/recorded frames [-]")
+
+    @model_validator(mode="after")
+    def _check(self) -> "CameraConfig":
+        if self.floor_points and len(self.floor_points) < 4:
+            raise ValueError("floor_points needs at least 4 points (or give a homography)")
+        if self.distortion and self.intrinsics is None:
+            raise ValueError("distortion needs intrinsics")
+        if self.distortion and len(self.distortion) not in (4, 5, 8, 12, 14):
+            raise ValueError("distortion must have 4, 5, 8, 12 or 14 coefficients (OpenCV layout)")
+        return self

@@ -1,0 +1,32 @@
+"""Planner settings (MPC+DCBF and the paper's baselines)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from go2_safety.config._base import PositiveFloat, Section
+
+
+class ControllerConfig(Section):
+    kind: Literal["mpc-dcbf", "mpc", "dcbf-op"] = Field("mpc-dcbf", description="control law")
+    horizon: int = Field(20, ge=1, le=200, description="MPC horizon N [steps]")
+    dt: PositiveFloat = Field(0.05, description="planner step [s]")
+    alpha: float = Field(
+        0.8, ge=0.0, lt=1.0, description="DCBF decay h(x_{k+1}) >= alpha h(x_k) [-]; mpc uses 0"
+    )
+    v_max: PositiveFloat = Field(1.5, description="input box |v_x|, |v_y| <= v_max [m/s]")
+    q_pos: PositiveFloat = Field(10.0, description="stage weight on position error [1/m^2]")
+    r_vel: PositiveFloat = Field(1.0, description="stage weight on velocity [s^2/m^2]")
+    q_terminal: PositiveFloat = Field(50.0, description="terminal weight on position error [1/m^2]")
+    kp: PositiveFloat = Field(2.0, description="proportional gain of the DCBF-OP nominal controller [1/s]")
+    sqp_iters: int = Field(1, ge=1, le=50, description="SQP iterations per step (1 = real-time iteration)")
+    slack_penalty: PositiveFloat = Field(1e4, description="exact-penalty weight on DCBF slack [-]")
+    backend: Literal["osqp", "ipopt"] = Field("osqp", description="QP/NLP backend")
+
+    @model_validator(mode="after")
+    def _check(self) -> "ControllerConfig":
+        if self.horizon * self.dt > 10.0:
+            raise ValueError("horizon * dt exceeds 10 s: the h slices do not reach that far")
+        return self

@@ -1,0 +1,19 @@
+"""Poisson safety-function settings."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from go2_safety.config._base import PositiveFloat, Section
+
+
+class PoissonConfig(Section):
+    forcing: Literal["average_flux", "guidance"] = Field("average_flux", description="right-hand side f")
+    dh0: PositiveFloat = Field(1.0, description="mean outward slope of h on the boundary [m/m]")
+    solver: Literal["fast", "direct"] = Field("fast", description="iterative (warm-started) or sparse direct")
+    tol: PositiveFloat = Field(1e-4, description="relative residual tolerance of the fast solver [-]")
+    slices: int = Field(11, ge=1, le=64, description="number of time slices K+1 [-]")
+    slice_dt: PositiveFloat = Field(0.1, description="time between slices [s]")
+    device: str = Field("cpu", description="torch device for the fast solver ('cpu', 'cuda')")
