@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from go2_safety.config._base import PositiveFloat, Section
+from go2_safety.config._base import NonNegFloat, PositiveFloat, Section
 
 
 class EStopConfig(Section):
@@ -30,6 +30,22 @@ class TlsConfig(Section):
     enable_mtls: bool = Field(False, description="require client certificates")
 
 
+class SimGo2Config(Section):
+    """The simulated Go2 (``go2-safety sim-go2``): how it tracks a Move, what it publishes."""
+
+    lag_s: PositiveFloat = Field(0.15, description="first-order velocity tracking time constant [s]")
+    latency_s: NonNegFloat = Field(0.02, description="request -> actuation transport latency [s]")
+    accel_limit: PositiveFloat = Field(3.0, description="linear acceleration bound (vector norm) [m/s^2]")
+    yaw_accel_limit: PositiveFloat = Field(8.0, description="yaw acceleration bound [rad/s^2]")
+    hold_s: PositiveFloat = Field(1.0, description="a Move is kept this long, then zero velocity [s]")
+    rate_hz: PositiveFloat = Field(200.0, description="SportModeState_ publish rate (real-time mode) [Hz]")
+    max_substep_s: PositiveFloat = Field(0.005, description="integration substep bound [s]")
+    initial_pose: tuple[float, float, float] = Field(
+        (1.75, 2.75, 0.0), description="start pose x [m], y [m], yaw [rad] in the odometry frame"
+    )
+    body_height: PositiveFloat = Field(0.32, description="reported standing body height [m]")
+
+
 class BridgeConfig(Section):
     mode: Literal["peer", "client"] = Field("peer", description="Zenoh session mode")
     listen: tuple[str, ...] = Field((), description="Zenoh listen endpoints, e.g. tcp/127.0.0.1:7447")
@@ -47,10 +63,15 @@ class BridgeConfig(Section):
     vx_limit: tuple[float, float] = Field((-1.5, 1.5), description="body vx command range [m/s]")
     vy_limit: tuple[float, float] = Field((-1.0, 1.0), description="body vy command range [m/s]")
     vyaw_limit: tuple[float, float] = Field((-2.0, 2.0), description="yaw rate command range [rad/s]")
-    accel_limit: PositiveFloat = Field(4.0, description="command change limit [m/s^2]")
+    accel_limit: PositiveFloat = Field(4.0, description="command change limit (norm of vx, vy) [m/s^2]")
+    yaw_accel_limit: PositiveFloat = Field(8.0, description="yaw-rate command change limit [rad/s^2]")
+    stop_resend_s: PositiveFloat = Field(0.5, description="while stopped, repeat StopMove/Damp this often [s]")
+    stop_on_lost_peer: bool = Field(True, description="stop when no robot subscribes to the request key")
+    zenoh_config: str = Field("", description="JSON5 Zenoh config file used as the base (TLS, ACL); empty: none")
     insecure: bool = Field(False, description="allow listening on all interfaces without TLS")
     tls: TlsConfig | None = Field(None, description="TLS/mTLS settings (None: plain TCP)")
     estop: EStopConfig = Field(default_factory=EStopConfig)
+    sim: SimGo2Config = Field(default_factory=SimGo2Config)
 
     @model_validator(mode="after")
     def _check(self) -> "BridgeConfig":

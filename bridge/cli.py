@@ -1,0 +1,131 @@
+"""CLI: ``go2-safety sim-go2`` (a simulated Go2 on Zenoh) and ``go2-safety bench bridge``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import socket
+import threading
+import time
+
+import numpy as np
+
+from go2_safety.config import Config, load_config
+from go2_safety.config.bridge import BridgeConfig
+
+log = logging.getLogger(__name__)
+
+
+def _bridge_config(args: argparse.Namespace) -> BridgeConfig:
+    cfg = load_config(args.config).bridge if args.config else Config().bridge
+    if getattr(args, "insecure", False):
+        cfg = cfg.model_copy(update={"insecure": True})
+    return cfg
+
+
+def _sim_go2(args: argparse.Namespace) -> int:
+    from bridge.sim import SimGo2
+
+    cfg = _bridge_config(args)
+    connect = tuple(args.connect or ())
+    endpoint = args.listen if args.listen else (None if connect else "tcp/127.0.0.1:7447")
+    sim = SimGo2(cfg, endpoint=endpoint, connect=connect).start()
+    log.info(
+        "simulated Go2 %s %s; requests on %r, state on %r at %.0f Hz (Ctrl-C to stop)",
+        "listening on" if endpoint else "connecting to", endpoint or ", ".join(connect),
+        sim.keys.request, sim.keys.state, cfg.sim.rate_hz,
+    )
+    stop = threading.Event()
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        while not stop.wait(1.0):
+            tr = sim.truth()
+            log.info(
+                "t=%.1f pose=(%.2f, %.2f, %.2f) v=(%.2f, %.2f) cmd=(%.2f, %.2f, %.2f)%s requests=%d malformed=%d",
+                tr.t, tr.x, tr.y, tr.yaw, tr.vx, tr.vy, tr.cmd_vx, tr.cmd_vy, tr.cmd_vyaw,
+                " DAMPED" if tr.damped else "", sim.received, sim.malformed,
+            )
+            if deadline is not None and time.monotonic() > deadline:
+                break
+    finally:
+        sim.close()
+    return 0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
+    """Publish -> simulated-robot receive latency of Go2Link's Moves over loopback Zenoh.
+
+    A real-time SimGo2 (publishing state at 200 Hz) listens on a free loopback port; a
+    Go2Link connects to it and ``tick`` s at ``rate_hz``. Latency per Move: from just before
+    ``tick`` (which encodes and publishes) to the robot's decoded receipt [ms].
+    """
+    from bridge.link import Go2Link
+    from bridge.lockstep import _wait
+    from bridge.sim import SimGo2
+
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    cfg = BridgeConfig(connect=(ep,), rate_hz=rate_hz)
+    received: dict[int, int] = {}
+    with SimGo2(cfg, endpoint=ep) as sim, Go2Link(cfg) as link:
+        sim.add_listener(lambda req, t: received.setdefault(req.header.identity.id, time.perf_counter_ns()))
+        sim.start()
+        if not _wait(lambda: link.peer_connected and link.latest_state() is not None, 10.0):
+            raise RuntimeError("bench bridge: the link did not connect to the simulated robot")
+        sent: dict[int, int] = {}
+        period = 1.0 / rate_hz
+        t_next = time.monotonic()
+        t_end = t_next + duration_s
+        while t_next < t_end:
+            link.submit(0.2, 0.0)
+            t0 = time.perf_counter_ns()
+            for req in link.tick(link.clock.now()):
+                sent[req.header.identity.id] = t0
+            t_next += period
+            time.sleep(max(0.0, t_next - time.monotonic()))
+        _wait(lambda: all(i in received for i in sent), 2.0)
+        lat = np.array([(received[i] - t0) * 1e-6 for i, t0 in sent.items() if i in received])
+        result = {
+            "p50_ms": round(float(np.percentile(lat, 50)), 4) if lat.size else None,
+            "p99_ms": round(float(np.percentile(lat, 99)), 4) if lat.size else None,
+            "max_ms": round(float(lat.max()), 4) if lat.size else None,
+            "mean_ms": round(float(lat.mean()), 4) if lat.size else None,
+            "sent": len(sent),
+            "received": int(lat.size),
+            "rate_hz": rate_hz,
+            "duration_s": duration_s,
+            "malformed": sim.malformed,
+            "target_p99_ms": 2.0,
+        }
+    return result
+
+
+def _bench(args: argparse.Namespace) -> int:
+    result = bench_latency(args.duration, args.rate)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:>14}: {v}")
+    return 0
+
+
+def register(reg) -> None:
+    p = reg.command(
+        "sim-go2", "run a simulated Go2 on Zenoh (zenoh-bridge-dds keys, 516-byte SportModeState_)", _sim_go2
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--listen", metavar="ENDPOINT", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    where.add_argument("--connect", metavar="ENDPOINT", action="append", help="Zenoh endpoint to connect to")
+    p.add_argument("--config", metavar="FILE", help="YAML config (bridge section: keys, sim dynamics)")
+    p.add_argument("--insecure", action="store_true", help="allow a plain listener on all interfaces")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    b = reg.bench("bridge", "Move publish -> simulated-robot receive latency over loopback Zenoh", _bench)
+    b.add_argument("--duration", type=float, default=10.0, help="seconds to stream [s]")
+    b.add_argument("--rate", type=float, default=100.0, help="Move rate [Hz]")

@@ -1,0 +1,273 @@
+"""Go2Link: the planner's side of the robot link.
+
+Owns the Zenoh session, the :class:`CommandStreamer`, the robot-state subscriber, the
+:class:`Watchdog` and (if enabled) the CAN e-stop. Use it as a context manager; leaving
+the block (or :meth:`close`) sends Move(0,0,0) + StopMove.
+
+Live::
+
+    with Go2Link(cfg.bridge) as link:
+        link.start()                       # streams at bridge.rate_hz on a thread
+        link.submit(vx_world, vy_world, link.clock.now())
+
+Lock-step (deterministic; see :class:`bridge.lockstep.Lockstep`): never call ``start``;
+call :meth:`tick(now)` once per control step with a :class:`~bridge.clock.ManualClock`.
+
+Each tick: healthy -> one Move with the streamed body command. A fault (see
+:mod:`bridge.watchdog`) -> on the transition Move(0,0,0) then StopMove (Damp alone for an
+e-stop with ``action: damp``), logged with the reason and appended to :attr:`faults`;
+while it lasts Move(0,0,0) every tick (nothing besides Damp for a damp e-stop) and the
+stop request again every ``stop_resend_s``. When every check passes again (fresh
+command and state, peer back) streaming resumes from zero, except after an e-stop
+(latched until :meth:`reset_estop`) or :meth:`stop` (until :meth:`resume`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import threading
+
+import zenoh
+
+from bridge.clock import Clock, MonotonicClock
+from bridge.codec import RobotState, WireError, decode_response, decode_state, encode
+from bridge.estop import CanEStop
+from bridge.idl import Request_
+from bridge.requests import RequestFactory
+from bridge.streamer import CommandStreamer
+from bridge.transport import command_publisher, open_session, resolve_keys, session_config
+from bridge.watchdog import LinkHealth, StopReason, Watchdog
+from go2_safety.config.bridge import BridgeConfig
+from go2_safety.errors import BridgeError
+
+log = logging.getLogger(__name__)
+
+
+class Go2Link:
+    """Planner -> Go2 link over Zenoh. Times are [s] on ``clock``; velocities [m/s], [rad/s].
+
+    Args:
+        config: the bridge section (keys, endpoints, rates, limits, e-stop).
+        clock: time source shared with the caller (ManualClock for lock-step).
+        listen, connect: override ``config.listen`` / ``config.connect``.
+    """
+
+    def __init__(
+        self,
+        config: BridgeConfig,
+        *,
+        clock: Clock | None = None,
+        listen: tuple[str, ...] | None = None,
+        connect: tuple[str, ...] | None = None,
+    ) -> None:
+        self.config = config
+        self.clock = clock or MonotonicClock()
+        self.keys = resolve_keys(config)
+        self.streamer = CommandStreamer(config)
+        self.watchdog = Watchdog(config)
+        self.requests = RequestFactory()
+        self.faults: list[tuple[float, StopReason]] = []  # (time, reason) at each new kind of stop
+        self.sent = 0
+        self.malformed_states = 0
+        self.response_errors = 0
+        self.state_seq = 0
+        self._lock = threading.RLock()
+        self._cond = threading.Condition(threading.Lock())
+        self._state: RobotState | None = None
+        self._state_rx: float | None = None
+        self._peer = False
+        self._peer_ever = False
+        self._reason: StopReason | None = StopReason("startup", "startup")
+        self._last_stop_sent = -math.inf
+        self._operator_reason: str | None = None
+        self._stream_stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._old_handlers: dict[int, object] = {}
+        self.session = open_session(session_config(config, listen=listen, connect=connect))
+        try:
+            self._pub = command_publisher(self.session, self.keys.request)
+            self._matching = self._pub.declare_matching_listener(self._on_matching)
+            self._on_peer(self._pub.matching_status.matching)
+            self._state_sub = self.session.declare_subscriber(self.keys.state, self._on_state)
+            self._resp_sub = self.session.declare_subscriber(self.keys.response, self._on_response)
+        except zenoh.ZError as err:
+            self.session.close()
+            raise BridgeError(f"Go2Link: cannot declare its Zenoh entities: {err}") from None
+        self.estop: CanEStop | None = None
+        if config.estop.enabled:
+            self.estop = CanEStop(config.estop, self.clock, on_trip=self._on_estop_trip).start()
+
+    # -- inputs -----------------------------------------------------------------------------
+    def submit(self, vx_world: float, vy_world: float, stamp: float | None = None, vyaw: float = 0.0) -> bool:
+        """The planner's newest world-frame velocity [m/s] (stamp [s] on the link clock)."""
+        return self.streamer.submit(vx_world, vy_world, self.clock.now() if stamp is None else stamp, vyaw)
+
+    def latest_state(self) -> RobotState | None:
+        """Newest decoded robot state (None before the first one)."""
+        with self._cond:
+            return self._state
+
+    def wait_state(self, seq: int, timeout: float) -> bool:
+        """Block until ``state_seq >= seq`` (states received) or ``timeout`` [s] real time."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self.state_seq >= seq, timeout)
+
+    @property
+    def peer_connected(self) -> bool:
+        return self._peer
+
+    @property
+    def stop_reason(self) -> StopReason | None:
+        """Why the robot is held still now (None while streaming)."""
+        return self._reason
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        try:
+            state = RobotState.from_msg(decode_state(sample.payload.to_bytes()))
+        except WireError as err:
+            with self._cond:
+                self.malformed_states += 1
+                n = self.malformed_states
+            if n == 1 or n % 100 == 0:
+                log.warning("ignored malformed robot state #%d: %s", n, err)
+            return
+        with self._cond:
+            self._state, self._state_rx = state, self.clock.now()
+            self.state_seq += 1
+            self._cond.notify_all()
+
+    def _on_response(self, sample: zenoh.Sample) -> None:
+        try:
+            code = decode_response(sample.payload.to_bytes()).header.status.code
+        except WireError as err:
+            log.warning("ignored malformed response: %s", err)
+            return
+        if code != 0:
+            self.response_errors += 1
+            log.warning("sport service answered error code %d (3104 timeout, 3204 bad parameter, ...)", code)
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self._on_peer(status.matching)
+
+    def _on_peer(self, matching: bool) -> None:
+        if matching and not self._peer:
+            log.info("robot peer connected (subscriber on %s)", self.keys.request)
+        elif self._peer and not matching:
+            log.warning("lost the robot peer: nothing subscribes to %s any more", self.keys.request)
+        self._peer = matching
+        self._peer_ever |= matching
+
+    def _on_estop_trip(self, reason: str) -> None:
+        self.tick(self.clock.now())  # send Damp now, not at the next tick
+
+    # -- output -----------------------------------------------------------------------------
+    def _put(self, request: Request_, sent: list[Request_]) -> None:
+        try:
+            self._pub.put(encode(request))
+        except zenoh.ZError as err:
+            log.error("request %d not sent: %s", request.header.identity.api_id, err)
+            return
+        self.sent += 1
+        sent.append(request)
+
+    def tick(self, now: float) -> list[Request_]:
+        """One control step at time now [s]: run the watchdog, send Move or the stop; return what was sent."""
+        with self._lock:
+            with self._cond:
+                state, state_rx = self._state, self._state_rx
+            health = LinkHealth(
+                now=now, command_age=self.streamer.command_age(now), command_fault=self.streamer.fault,
+                state=state, state_rx_time=state_rx, peer_connected=self._peer, peer_ever_connected=self._peer_ever,
+                estop_reason=self.estop.check(now) if self.estop is not None else None,
+                operator_reason=self._operator_reason,
+            )
+            reason = self.watchdog.check(health)
+            sent: list[Request_] = []
+            if reason is None:
+                if self._reason is not None:
+                    log.info("streaming resumes (was stopped: %s)", self._reason)
+                    self.streamer.reset_output(now)
+                    self._reason = None
+                vx, vy, vyaw = self.streamer.body_command(now, state.yaw)
+                self._put(self.requests.move(vx, vy, vyaw), sent)
+                return sent
+            damp = reason.kind == "estop" and self.config.estop.action == "damp"
+            if self._reason is None or reason.kind != self._reason.kind:
+                log.warning("STOP (%s): %s", "Damp" if damp else "Move(0,0,0) + StopMove", reason)
+                self.faults.append((now, reason))
+                self._last_stop_sent = -math.inf
+            self._reason = reason
+            if not damp:
+                self._put(self.requests.move(0.0, 0.0, 0.0), sent)
+            if now - self._last_stop_sent >= self.config.stop_resend_s:
+                self._put(self.requests.damp() if damp else self.requests.stop_move(), sent)
+                self._last_stop_sent = now
+            return sent
+
+    # -- operator ---------------------------------------------------------------------------
+    def stop(self, reason: str = "operator stop") -> None:
+        """Stop now (Move(0,0,0) + StopMove) and hold still until :meth:`resume`."""
+        with self._lock:
+            self._operator_reason = reason
+            self._last_stop_sent = -math.inf  # always send the stop request now
+            if not self.session.is_closed():
+                self.tick(self.clock.now())
+
+    def resume(self) -> None:
+        with self._lock:
+            self._operator_reason = None
+
+    def reset_estop(self) -> None:
+        """Operator reset of a latched e-stop (refused while pressed or without heartbeat)."""
+        if self.estop is not None:
+            self.estop.reset()
+
+    def start(self) -> "Go2Link":
+        """Stream on a background thread at ``bridge.rate_hz`` (real-time use)."""
+        if self._thread is None:
+            self._stream_stop.clear()
+            self._thread = threading.Thread(target=self._run, name="go2-link", daemon=True)
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        period = 1.0 / self.config.rate_hz
+        next_t = self.clock.now()
+        while not self._stream_stop.is_set():
+            self.tick(self.clock.now())
+            next_t += period
+            self._stream_stop.wait(max(0.0, next_t - self.clock.now()))
+
+    def install_signal_handlers(self) -> None:
+        """SIGINT/SIGTERM -> StopMove, then KeyboardInterrupt / SystemExit (main thread only)."""
+        def handler(signum, frame):
+            self.stop(f"signal {signal.Signals(signum).name}")
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            raise SystemExit(128 + signum)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old_handlers[sig] = signal.signal(sig, handler)
+
+    def close(self) -> None:
+        """Stop streaming, send StopMove, release the e-stop bus and the session."""
+        self._stream_stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if not self.session.is_closed():
+            self.stop("shutdown")
+            self.session.close()
+        if self.estop is not None:
+            self.estop.close()
+        for sig, old in self._old_handlers.items():
+            signal.signal(sig, old)
+        self._old_handlers.clear()
+
+    def __enter__(self) -> "Go2Link":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
