@@ -122,22 +122,29 @@ class Go2Dynamics:
         self.t = t_end
 
     def _step(self, h: float) -> None:
+        """One substep of h [s] with a constant command; exact for the lag (and for a bound accel)."""
         c = self.cfg
         k = 1.0 - math.exp(-h / c.lag_s)
-        dvx, dvy = k * (self.cmd[0] - self.vb[0]), k * (self.cmd[1] - self.vb[1])
-        norm, cap = math.hypot(dvx, dvy), c.accel_limit * h
-        if norm > cap:
-            dvx, dvy = dvx * cap / norm, dvy * cap / norm
-        dr = _clip(k * (self.cmd[2] - self.r), -c.yaw_accel_limit * h, c.yaw_accel_limit * h)
-        v0, r0 = tuple(self.vb), self.r
-        self.vb = [v0[0] + dvx, v0[1] + dvy]
-        self.r = r0 + dr
-        yaw_mid = self.yaw + 0.5 * h * (r0 + 0.5 * dr)
-        bx, by = v0[0] + 0.5 * dvx, v0[1] + 0.5 * dvy  # trapezoidal mean body velocity
+        v0x, v0y, r0 = self.vb[0], self.vb[1], self.r
+        ex, ey, er = self.cmd[0] - v0x, self.cmd[1] - v0y, self.cmd[2] - r0
+        norm, cap = k * math.hypot(ex, ey), c.accel_limit * h
+        if norm <= cap:  # lag: v(s) = cmd - e exp(-s/tau); mean over h = cmd - e tau k / h
+            self.vb = [v0x + k * ex, v0y + k * ey]
+            mean_x, mean_y = self.cmd[0] - ex * c.lag_s * k / h, self.cmd[1] - ey * c.lag_s * k / h
+        else:  # bound acceleration: v linear in s
+            self.vb = [v0x + k * ex * cap / norm, v0y + k * ey * cap / norm]
+            mean_x, mean_y = 0.5 * (v0x + self.vb[0]), 0.5 * (v0y + self.vb[1])
+        if abs(k * er) <= c.yaw_accel_limit * h:
+            self.r = r0 + k * er
+            mean_r = self.cmd[2] - er * c.lag_s * k / h
+        else:
+            self.r = r0 + math.copysign(c.yaw_accel_limit * h, er)
+            mean_r = 0.5 * (r0 + self.r)
+        yaw_mid = self.yaw + 0.5 * h * mean_r
         cy, sy = math.cos(yaw_mid), math.sin(yaw_mid)
-        self.x += h * (cy * bx - sy * by)
-        self.y += h * (sy * bx + cy * by)
-        self.yaw = math.remainder(self.yaw + h * (r0 + 0.5 * dr), math.tau)
+        self.x += h * (cy * mean_x - sy * mean_y)
+        self.y += h * (sy * mean_x + cy * mean_y)
+        self.yaw = math.remainder(self.yaw + h * mean_r, math.tau)
 
     # -- outputs ----------------------------------------------------------------------------
     def truth(self) -> SimTruth:
