@@ -6,7 +6,6 @@ import argparse
 import json
 import logging
 import socket
-import threading
 import time
 
 import numpy as np
@@ -36,18 +35,16 @@ def _sim_go2(args: argparse.Namespace) -> int:
         "listening on" if endpoint else "connecting to", endpoint or ", ".join(connect),
         sim.keys.request, sim.keys.state, cfg.sim.rate_hz,
     )
-    stop = threading.Event()
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
-        while not stop.wait(1.0):
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(1.0 if deadline is None else max(0.0, min(1.0, deadline - time.monotonic())))
             tr = sim.truth()
             log.info(
                 "t=%.1f pose=(%.2f, %.2f, %.2f) v=(%.2f, %.2f) cmd=(%.2f, %.2f, %.2f)%s requests=%d malformed=%d",
                 tr.t, tr.x, tr.y, tr.yaw, tr.vx, tr.vy, tr.cmd_vx, tr.cmd_vy, tr.cmd_vyaw,
                 " DAMPED" if tr.damped else "", sim.received, sim.malformed,
             )
-            if deadline is not None and time.monotonic() > deadline:
-                break
     finally:
         sim.close()
     return 0

@@ -1,0 +1,45 @@
+"""CLI entry points of the bridge: sim-go2 runs and serves a link; bench bridge reports its keys."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from _bridge_testkit import loopback, wait_until
+from bridge import Go2Link
+from bridge.cli import bench_latency
+from go2_safety.config.bridge import BridgeConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.network
+
+
+def test_sim_go2_command_serves_a_link():
+    ep = loopback()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "go2_safety", "sim-go2", "--listen", ep, "--config", "configs/sim.yaml",
+         "--duration", "60"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        with Go2Link(BridgeConfig(connect=(ep,))) as link:
+            assert wait_until(lambda: link.peer_connected and link.latest_state() is not None, 60.0)
+            state = link.latest_state()
+            assert (state.x, state.y) == pytest.approx((1.75, 2.75))  # sim.initial_pose default
+            assert state.error_code == 1013  # balance standing
+    finally:
+        proc.terminate()
+        out, err = proc.communicate(timeout=60)
+    assert "simulated Go2 listening on" in err
+
+
+def test_bench_function_reports_percentiles():
+    result = bench_latency(duration_s=0.3, rate_hz=100.0)
+    assert {"p50_ms", "p99_ms"} <= result.keys()
+    assert result["received"] == result["sent"] > 0
+    assert 0.0 < result["p50_ms"] <= result["p99_ms"]
+    json.dumps(result)
