@@ -159,3 +159,19 @@ def test_prop2_concave_correction():
     assert e_h == pytest.approx(h_m - concave_jensen_correction(2.0, cov), abs=1e-3)
     with pytest.raises(InputError, match="semidefinite"):
         concave_jensen_correction(2.0, np.diag([0.01, -0.04]))
+
+
+def test_unsafe_start_gives_probability_one():
+    # Def. 4 counts k = 0: h(x_0) < 0 means P_u(K, x_0) = 1, and both bounds say 1.
+    assert ville_bound(0.9, -0.2, 1.0, 5) == 1.0
+    np.testing.assert_array_equal(freedman_bound(0.9, -0.2, 0.1, 0.05, np.arange(0, 6)), np.ones(6))
+
+
+def test_corrected_condition_reported():
+    # corrected: (delta + (N - 2) eps) / (delta - eps) = (1 + 2.3) / 0.9 = 3.667 <= T_f(0.9) = 10
+    b = thm3_bound(10, 1, 0.1, 25, 0.9)
+    assert b.corrected_condition_holds and b.corrected_rhs == pytest.approx(3.3 / 0.9)
+    # alpha = 0.7: T_f = 3.333 passes (8) as printed (>= 3) but not the corrected 3.667
+    b = thm3_bound(10, 1, 0.1, 25, 0.7)
+    assert b.condition_8_holds and not b.corrected_condition_holds and b.steps is None
+    assert thm3_bound(10, 1, 0.1, 25, 0.7, condition="paper").steps == 8

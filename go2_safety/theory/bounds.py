@@ -257,7 +257,8 @@ def freedman_bound(alpha: float, h0: float, delta_F: float, sigma_F: float, K: A
     lambda = alpha^K h(x_0) / delta_F, xi = sigma_F sqrt(K) / delta_F. Hypotheses: (22) for
     all k <= K, (24) E[h(x_k) | F_{k-1}] - h(x_k) <= delta_F and (25)
     Var(h(x_{k+1}) | F_k) <= sigma_F^2, delta_F, sigma_F > 0. alpha = 0 gives lambda = 0 and
-    the vacuous bound 1 (Sec. VI-C). Evaluated in logs; xi = 0 (K = 0) gives 0 for h0 > 0.
+    the vacuous bound 1 (Sec. VI-C). Evaluated in logs; xi = 0 (K = 0) gives 0 for h0 > 0;
+    h0 < 0 (x_0 already unsafe, so P_u = 1 by Def. 4) gives 1.
     """
     a = _alpha(alpha)
     h0 = _real("h0", h0)
@@ -271,7 +272,7 @@ def freedman_bound(alpha: float, h0: float, delta_F: float, sigma_F: float, K: A
         log_b = np.where(s > 0.0, s * (np.log(xi2) - np.log(s)) + lam, 0.0)
     # xi = 0 < lambda: (0)^lambda e^lambda = 0; lambda + xi^2 = 0: 0^0 e^0 = 1 (log 0).
     log_b = np.where((xi2 == 0.0) & (lam > 0.0), -np.inf, log_b)
-    log_b = np.where(s < 0.0, 0.0, log_b)  # h0 < 0 with s < 0: x_0 unsafe, nothing to bound
+    log_b = np.where(lam < 0.0, 0.0, log_b)  # h0 < 0: x_0 is already outside C, P_u = 1
     return _clip01(np.exp(log_b))
 
 

@@ -1,0 +1,48 @@
+"""``go2-safety paper fig2``: the JSON format of the issue and values checked by hand."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from go2_safety.cli import main
+
+
+def _run(tmp_path, capsys, *extra):
+    assert main(["-q", "paper", "fig2", "--out", str(tmp_path), "--json", *extra]) == 0
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_fig2_json_and_png(tmp_path, capsys):
+    data = _run(tmp_path, capsys)
+    assert set(data) == {"h0", "delta", "N", "curves"}
+    assert (data["h0"], data["delta"], data["N"]) == (10, 1, 25)
+    assert [c["epsilon"] for c in data["curves"]] == [0.1, 0.05, 0.01, 0.001]
+    for c in data["curves"]:
+        assert set(c) == {"epsilon", "alpha", "mpc_dcbf_steps", "state_constraint_steps"}
+        assert len(c["alpha"]) == len(c["mpc_dcbf_steps"]) == 99
+        # Prop. 1: floor((10 - 25 eps) / 1 + 1)
+        assert c["state_constraint_steps"] == math.floor(10 - 25 * c["epsilon"] + 1)
+    c = data["curves"][0]  # eps = 0.1
+    at = dict(zip(c["alpha"], c["mpc_dcbf_steps"]))
+    # (8): T_f >= 3.3 / 1.1 = 3, i.e. alpha >= 2/3: alpha = 0.5 (T_f = 2) is null
+    assert at[0.5] is None and at[0.66] is None and at[0.67] is not None
+    # alpha = 0.9: k_delta = 0, k_eps = ln(0.34) / ln(0.9) + 1 = 11.24 -> 11 (> Prop. 1's 8)
+    assert at[0.9] == 11
+    png = (tmp_path / "fig2.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads((tmp_path / "fig2.json").read_text()) == data
+
+
+def test_fig2_corrected_condition(tmp_path, capsys):
+    at = dict(zip(*(_run(tmp_path, capsys, "--condition", "corrected", "--epsilons", "0.1")["curves"][0][k]
+                    for k in ("alpha", "mpc_dcbf_steps"))))
+    # corrected: T_f >= 3.3 / 0.9 = 3.667, alpha >= 0.7273: 0.70 (T_f = 3.33) is now null
+    assert at[0.7] is None and at[0.73] is not None and at[0.9] == 11
+
+
+def test_fig2_bad_epsilons(tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        main(["paper", "fig2", "--out", str(tmp_path), "--epsilons", "0,abc"])
