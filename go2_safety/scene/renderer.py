@@ -1,0 +1,254 @@
+"""Overhead-camera renderer of the dodgeball scene (OpenCV drawing, numpy ray casting).
+
+The static part (floor texture, lighting, walls, ramp) is drawn once. Each frame copies
+it, draws the robot (dark grey box with a yellow head marker) and the red ball, adds
+sensor noise and encodes JPEG. The ball is ray cast exactly: a pixel's coverage is the
+anti-aliased fraction of its ray that hits the sphere, averaged over sub-samples of the
+exposure (motion blur along the velocity). The frame is stamped at mid-exposure.
+
+Ground truth per frame: ball and robot state, the projection of the ball centre, the
+coverage-weighted ball centroid, binary ball and robot masks, and the exact floor
+homography (constant per camera). Noise comes from a bank of precomputed noise images
+(drawn per frame by a seeded generator) so that rendering stays within a few ms.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from go2_safety.errors import InputError
+from go2_safety.scene.camera import OverheadCamera
+from go2_safety.scene.scenario import ScenarioConfig
+from go2_safety.scene.world import WorldState
+
+FLOOR_BGR = (150, 128, 112)  # blue-grey foam tiles
+OUTSIDE_BGR = (92, 92, 92)  # concrete around the arena
+WALL_TOP_BGR = (225, 225, 220)
+WALL_SIDE_BGR = (180, 182, 178)
+RAMP_TOP_BGR = (120, 150, 170)  # painted plywood
+RAMP_SIDE_BGR = (80, 100, 115)
+ROBOT_TOP_BGR = (62, 62, 66)
+ROBOT_SIDE_BGR = (40, 40, 42)
+ROBOT_MARKER_BGR = (30, 210, 245)  # yellow head marker
+_NOISE_BANK = 8
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    """Ground truth of one frame. Pixels (u, v) [px]; world [m], [m/s], [rad]."""
+
+    stamp: float  # mid-exposure time [s]
+    ball_position: np.ndarray  # (3,)
+    ball_velocity: np.ndarray  # (3,)
+    ball_phase: str
+    robot_pose: np.ndarray  # (3,) x, y, yaw
+    robot_velocity: np.ndarray  # (3,) vx, vy, wz
+    ball_center_px: np.ndarray  # (2,) projection of the ball centre
+    ball_centroid_px: np.ndarray | None  # (2,) coverage-weighted centroid of the drawn ball; None if unseen
+    ball_mask: np.ndarray  # (H, W) bool, coverage >= 0.5
+    robot_mask: np.ndarray  # (H, W) bool
+    floor_homography: np.ndarray  # (3, 3) undistorted pixel -> floor (z = 0)
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    bgr: np.ndarray  # (H, W, 3) uint8
+    jpeg: bytes
+    stamp: float  # [s]
+    truth: FrameTruth
+
+
+def _box_corners(cx: float, cy: float, yaw: float, length: float, width: float, z0: float, z1: float) -> np.ndarray:
+    """Corners (8, 3) [m] of a yawed box: first the 4 bottom, then the 4 top (same order)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    local = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5]]) * [length, width]
+    xy = local @ np.array([[c, s], [-s, c]]) + [cx, cy]
+    return np.vstack([np.column_stack([xy, np.full(4, z0)]), np.column_stack([xy, np.full(4, z1)])])
+
+
+class SceneRenderer:
+    """Renders :class:`WorldState` s of one scenario through one camera."""
+
+    def __init__(self, scenario: ScenarioConfig, camera: OverheadCamera, jpeg_quality: int = 90) -> None:
+        if not 10 <= jpeg_quality <= 100:
+            raise InputError(f"jpeg_quality must be in [10, 100], got {jpeg_quality}")
+        self.scenario, self.camera, self.jpeg_quality = scenario, camera, int(jpeg_quality)
+        rc = scenario.render
+        self._rng = np.random.default_rng(rc.seed + 1)
+        self._rays = camera.pixel_rays()
+        self._gain = self._lighting()
+        self.background = self._draw_background()
+        self._maps = camera.distortion_maps()
+        self.floor_homography = camera.pixel_to_plane_homography(0.0)
+        self._noise = self._noise_bank(rc.noise_sigma)
+
+    # --- static part ---------------------------------------------------------------
+    def _lighting(self) -> np.ndarray:
+        cam, rc = self.camera, self.scenario.render
+        u, v = np.meshgrid(np.linspace(-1, 1, cam.width), np.linspace(-1, 1, cam.height))
+        gain = 1.0 - rc.vignetting * (u * u + v * v) / 2.0 + rc.light_gradient * 0.5 * u
+        return gain.astype(np.float32)
+
+    def _floor_texture(self) -> np.ndarray:
+        """Floor image in world coordinates at 5 mm/px and the homography from it to the image."""
+        sc, rng = self.scenario, np.random.default_rng(self.scenario.render.seed)
+        res, pad = 0.005, 3.0
+        xmin, ymin, xmax, ymax = sc.safe_region
+        x0, y0 = xmin - pad, ymin - pad
+        n = int(round((max(xmax - xmin, ymax - ymin) + 2 * pad) / res))
+        jj, ii = np.meshgrid(np.arange(n), np.arange(n))
+        x, y = x0 + (jj + 0.5) * res, y0 + (n - 1 - ii + 0.5) * res
+        tile = 0.6
+        tx, ty = np.floor((x - xmin) / tile).astype(int), np.floor((y - ymin) / tile).astype(int)
+        shade = rng.normal(0.0, 6.0, size=(64, 64))[tx % 64, ty % 64]
+        seam = (np.minimum((x - xmin) % tile, (y - ymin) % tile) < 0.006)
+        inside = (x > xmin) & (x < xmax) & (y > ymin) & (y < ymax)
+        base = np.where(inside[..., None], np.array(FLOOR_BGR, float), np.array(OUTSIDE_BGR, float))
+        img = base + (shade * inside)[..., None] - 25.0 * (seam & inside)[..., None]
+        grain = cv2.GaussianBlur(rng.normal(0.0, 10.0, size=(n, n)).astype(np.float32), (0, 0), 1.2)
+        img = np.clip(img + grain[..., None], 0, 255).astype(np.uint8)
+        # texture pixel (j, i) -> world (x, y): x = x0 + (j + 0.5) res, y = y0 + (n - 0.5 - i) res
+        tex_to_world = np.array([[res, 0.0, x0 + 0.5 * res], [0.0, -res, y0 + (n - 0.5) * res], [0.0, 0.0, 1.0]])
+        return img, self.camera.plane_to_pixel_homography(0.0) @ tex_to_world
+
+    def _fill_solid(self, img: np.ndarray, points: np.ndarray, top: np.ndarray, side_bgr, top_bgr) -> None:
+        """Draw a convex solid: its projected hull in the side colour, then its top face."""
+        hull = cv2.convexHull(np.round(self.camera.project(points) * 16).astype(np.int32))
+        cv2.fillConvexPoly(img, hull, side_bgr, cv2.LINE_AA, shift=4)
+        face = np.round(self.camera.project(top) * 16).astype(np.int32)
+        cv2.fillConvexPoly(img, face, top_bgr, cv2.LINE_AA, shift=4)
+
+    def _draw_background(self) -> np.ndarray:
+        sc, cam = self.scenario, self.camera
+        tex, H = self._floor_texture()
+        img = cv2.warpPerspective(tex, H, (cam.width, cam.height), flags=cv2.INTER_LINEAR)
+        xmin, ymin, xmax, ymax = sc.safe_region
+        w, hw = sc.wall_thickness, sc.wall_height
+        walls = [(xmin - w, ymin - w, xmax + w, ymin), (xmin - w, ymax, xmax + w, ymax + w),
+                 (xmin - w, ymin, xmin, ymax), (xmax, ymin, xmax + w, ymax)]
+        ramp = sc.ramp.corners()
+        wedge = np.vstack([ramp, ramp[2:] * [1.0, 1.0, 0.0]])
+        self._fill_solid(img, wedge, ramp, RAMP_SIDE_BGR, RAMP_TOP_BGR)
+        for k in range(1, 6):  # plank seams across the slope
+            a, b = ramp[0] + (ramp[3] - ramp[0]) * k / 6, ramp[1] + (ramp[2] - ramp[1]) * k / 6
+            pa, pb = np.round(cam.project(np.vstack([a, b])) * 16).astype(np.int32)
+            cv2.line(img, tuple(pa), tuple(pb), RAMP_SIDE_BGR, 1, cv2.LINE_AA, shift=4)
+        for x0, y0, x1, y1 in walls:
+            box = _box_corners((x0 + x1) / 2, (y0 + y1) / 2, 0.0, x1 - x0, y1 - y0, 0.0, hw)
+            self._fill_solid(img, box, box[4:], WALL_SIDE_BGR, WALL_TOP_BGR)
+        return np.clip(img.astype(np.float32) * self._gain[..., None], 0, 255).astype(np.uint8)
+
+    def _noise_bank(self, sigma: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Pairs (positive part, negative part) of Gaussian noise images, uint8 (H, W, 3)."""
+        if sigma <= 0.0:
+            return []
+        rng = np.random.default_rng(self.scenario.render.seed + 2)
+        bank = []
+        for _ in range(_NOISE_BANK):
+            n = np.clip(np.round(rng.normal(0.0, sigma, size=self.background.shape)), -255, 255)
+            bank.append((np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8)))
+        return bank
+
+    # --- dynamic part --------------------------------------------------------------
+    def _draw_robot(self, img: np.ndarray, mask: np.ndarray, pose: np.ndarray) -> None:
+        L, W, Ht = self.scenario.robot_size
+        box = _box_corners(pose[0], pose[1], pose[2], L, W, 0.0, Ht)
+        hull = cv2.convexHull(np.round(self.camera.project(box) * 16).astype(np.int32))
+        cv2.fillConvexPoly(img, hull, ROBOT_SIDE_BGR, cv2.LINE_AA, shift=4)
+        cv2.fillConvexPoly(mask, hull, 1, cv2.LINE_8, shift=4)
+        top = np.round(self.camera.project(box[4:]) * 16).astype(np.int32)
+        cv2.fillConvexPoly(img, top, ROBOT_TOP_BGR, cv2.LINE_AA, shift=4)
+        head = np.array([[pose[0] + 0.32 * L * math.cos(pose[2]), pose[1] + 0.32 * L * math.sin(pose[2]), Ht]])
+        hp = self.camera.project(head)[0]
+        rad = 0.06 * self.camera.focal / (self.camera.C[2] - Ht)
+        cv2.circle(img, tuple(np.round(hp * 16).astype(int)), int(round(rad * 16)), ROBOT_MARKER_BGR, -1,
+                   cv2.LINE_AA, shift=4)
+
+    def _draw_ball(self, img: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, int, int] | None:
+        """Composite the blurred ball into img; returns (coverage (h, w) float32, u0, v0) of its ROI, or None if unseen."""
+        cam, r, te = self.camera, self.scenario.ball.radius, self.scenario.render.exposure_s
+        f = cam.focal
+        depth = cam.C[2] - pos[2]
+        rad_px = f * r / max(depth - r, 1e-3)
+        blur_px = f * float(np.linalg.norm(vel[:2])) * te / max(depth, 1e-3)
+        n = int(np.clip(math.ceil(blur_px / 0.5), 1, 24)) if te > 0 else 1
+        taus = (np.arange(n) + 0.5) / n * te - 0.5 * te if n > 1 else np.zeros(1)
+        centres = pos[None, :] + taus[:, None] * vel[None, :]
+        cam_pts = centres @ cam.R.T + cam.t
+        if np.any(cam_pts[:, 2] <= r):
+            return None
+        pix = cam_pts @ cam.K.T
+        pix = pix[:, :2] / pix[:, 2:3]
+        margin = rad_px * 1.3 + 2
+        u0 = int(max(0, math.floor(pix[:, 0].min() - margin)))
+        u1 = int(min(cam.width, math.ceil(pix[:, 0].max() + margin) + 1))
+        v0 = int(max(0, math.floor(pix[:, 1].min() - margin)))
+        v1 = int(min(cam.height, math.ceil(pix[:, 1].max() + margin) + 1))
+        if u0 >= u1 or v0 >= v1:
+            return None
+        rays = self._rays[v0:v1, u0:u1]  # (h, w, 3)
+        cover = np.zeros(rays.shape[:2], np.float32)
+        shade = np.zeros(rays.shape[:2], np.float32)
+        for c in centres:
+            w = (c - cam.C).astype(np.float32)
+            along = rays @ w  # (h, w) distance along the ray to the closest approach [m]
+            d2 = float(w @ w) - along * along
+            dist = np.sqrt(np.maximum(d2, 0.0))
+            a = np.clip((r - dist) * f / np.maximum(along, 1e-3) + 0.5, 0.0, 1.0)
+            cover += a
+            shade += a * (0.55 + 0.45 * np.sqrt(np.clip(1.0 - (dist / r) ** 2, 0.0, 1.0)))
+        cover /= n
+        shade /= n
+        colour = np.array(self.scenario.ball.colour_bgr, np.float32) * self._gain[v0:v1, u0:u1, None]
+        roi = img[v0:v1, u0:u1].astype(np.float32)
+        out = roi * (1.0 - cover[..., None]) + colour * shade[..., None]
+        img[v0:v1, u0:u1] = np.clip(out, 0, 255).astype(np.uint8)
+        return cover, u0, v0
+
+    def render(self, state: WorldState) -> RenderedFrame:
+        """Render a state; its time is the frame stamp (mid-exposure) [s]."""
+        cam = self.camera
+        img = self.background.copy()
+        robot_mask = np.zeros((cam.height, cam.width), np.uint8)
+        self._draw_robot(img, robot_mask, state.robot_pose)
+        ball = self._draw_ball(img, state.ball_position, state.ball_velocity)
+        cover, u0, v0 = ball if ball is not None else (np.zeros((0, 0), np.float32), 0, 0)
+        if self._maps is not None:
+            full = np.zeros((cam.height, cam.width), np.float32)
+            full[v0:v0 + cover.shape[0], u0:u0 + cover.shape[1]] = cover
+            img = cv2.remap(img, *self._maps, cv2.INTER_LINEAR)
+            cover, u0, v0 = cv2.remap(full, *self._maps, cv2.INTER_LINEAR), 0, 0
+            robot_mask = cv2.remap(robot_mask, *self._maps, cv2.INTER_NEAREST)
+        if self._noise:
+            pos, neg = self._noise[int(self._rng.integers(len(self._noise)))]
+            cv2.add(img, pos, dst=img)
+            cv2.subtract(img, neg, dst=img)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        if not ok:
+            raise InputError("JPEG encoding failed")
+        total = float(cover.sum())
+        centroid = None
+        if total > 1e-6:
+            rows, cols = cover.sum(axis=1), cover.sum(axis=0)
+            centroid = np.array([u0 + float(np.arange(cols.size) @ cols) / total,
+                                 v0 + float(np.arange(rows.size) @ rows) / total])
+        ball_mask = np.zeros((cam.height, cam.width), bool)
+        ball_mask[v0:v0 + cover.shape[0], u0:u0 + cover.shape[1]] = cover >= 0.5
+        truth = FrameTruth(
+            stamp=state.t,
+            ball_position=state.ball_position,
+            ball_velocity=state.ball_velocity,
+            ball_phase=state.ball_phase,
+            robot_pose=state.robot_pose,
+            robot_velocity=state.robot_velocity,
+            ball_center_px=cam.project(state.ball_position[None, :])[0],
+            ball_centroid_px=centroid,
+            ball_mask=ball_mask,
+            robot_mask=robot_mask.astype(bool),
+            floor_homography=self.floor_homography,
+        )
+        return RenderedFrame(bgr=img, jpeg=buf.tobytes(), stamp=state.t, truth=truth)
