@@ -1,0 +1,162 @@
+"""The closed-loop dodgeball experiment of the paper (Sec. V, Fig. 5), simulated end to end.
+
+One trial: the scene (ball rolling down a ramp toward the robot holding (1.75, 2.75) m) is
+rendered by the overhead camera at ``camera.fps``; the real perception runs on the JPEG
+frames, poisson_h turns them into h(x, t), the planner computes a world-frame velocity, and
+the bridge streams it as Go2 ``Move`` requests over loopback Zenoh to the simulated Go2
+(first-order velocity lag, latency, acceleration bound). The loop is lock-stepped
+(:class:`bridge.Lockstep`): every frame, the requests cross the real Zenoh wire, the robot
+is advanced by one frame period of simulated time and its ``SportModeState_`` comes back
+over the wire; the planner uses that received state. Runs are therefore reproducible.
+
+Success is judged by ground truth only (:mod:`go2_safety.experiment.outcome`).
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+from collections.abc import Callable
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from go2_safety.config import Config
+from go2_safety.experiment.annotations import AnnotatedRecorder
+from go2_safety.experiment.outcome import check_truth
+from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.experiment.trial_log import TrialLog
+from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World
+
+log = logging.getLogger(__name__)
+
+
+def loopback_endpoint() -> str:
+    """A free TCP endpoint on 127.0.0.1 for one trial's Zenoh link."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@dataclass
+class TrialContext:
+    """What a fault hook may touch during a trial (tests inject faults through it)."""
+
+    k: int
+    t: float
+    link: object
+    sim: object
+    pipeline: Pipeline
+    camera_on: bool = True
+
+
+FaultHook = Callable[[TrialContext], None]
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    log: TrialLog
+    mcap: Path | None
+    link_faults: list[str] = field(default_factory=list)
+    robot_stopped: bool = True   # |v| of the robot < 0.05 m/s at the end of the run
+
+
+def _prompt_segmenter(frame, config: Config):
+    """The simulated operator's clicks: positive prompts on the ball, negatives around it (first frame)."""
+    from perception.segmentation.prompt import PromptSegmenter
+
+    truth = frame.truth
+    ys, xs = np.nonzero(truth.ball_mask)
+    if xs.size == 0:
+        return None
+    c = np.array([xs.mean(), ys.mean()])
+    r = max(2.0, 0.5 * np.sqrt(xs.size / np.pi))
+    pos = c + np.array([[0, 0], [r * 0.5, 0], [-r * 0.5, 0], [0, r * 0.5], [0, -r * 0.5]])
+    h, w = truth.ball_mask.shape
+    neg = np.array([[w * 0.2, h * 0.2], [w * 0.8, h * 0.2], [w * 0.2, h * 0.8], [w * 0.8, h * 0.8], [w * 0.5, h * 0.5]])
+    rx, ry = truth.robot_mask.nonzero()[1].mean(), truth.robot_mask.nonzero()[0].mean()
+    neg = np.vstack([neg, [[rx, ry]]])
+    return PromptSegmenter(frame.bgr, pos, neg, radius=config.perception.prompt_radius_px)
+
+
+def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, duration_s: float = 4.0,
+              mcap_path: str | Path | None = None, fault: FaultHook | None = None,
+              trial_seed: int = 0) -> TrialResult:
+    """Run one closed-loop trial; see the module docstring. Times in the log are since ball release."""
+    from bridge import Go2Link, Lockstep, ManualClock, SimGo2
+    from perception.geometry import CameraModel
+
+    fps = config.camera.fps
+    dt = 1.0 / fps
+    n_frames = int(round(duration_s * fps))
+    ep = loopback_endpoint()
+    bcfg = config.bridge.model_copy(update={"listen": (), "connect": (ep,)})
+    start = (scenario.robot_start[0], scenario.robot_start[1], scenario.robot_yaw)
+    L, W = scenario.robot_size[:2]
+    clock = ManualClock(0.0)
+    cam = OverheadCamera.from_config(config.camera)
+    renderer = SceneRenderer(scenario, cam, config.camera.jpeg_quality)
+    world = World(scenario)
+    tlog = TrialLog(controller=controller, seed=trial_seed, scenario={
+        "foot_speed": scenario.foot_speed, "launch_offset": scenario.launch_offset,
+        "ramp_heading": scenario.ramp.heading, "robot_start": list(scenario.robot_start)})
+    recorder = None
+    with ExitStack() as stack:
+        sim = stack.enter_context(SimGo2(bcfg, endpoint=ep, clock=clock, initial_pose=start))
+        link = stack.enter_context(Go2Link(bcfg, clock=clock, connect=(ep,)))
+        if mcap_path is not None:
+            recorder = stack.enter_context(AnnotatedRecorder(mcap_path, config, controller, {
+                "scenario": scenario.model_dump_json(), "trial_seed": str(trial_seed)}))
+        lock = Lockstep(link, sim, clock)
+        lock.wait_connected()
+        first = renderer.render(world.state())
+        camera_model = CameraModel.from_homography(first.truth.floor_homography, config.camera)
+        segmenter = _prompt_segmenter(first, config) if config.perception.segmenter == "prompt" else None
+        pipeline = Pipeline(config, controller, segmenter=segmenter, camera=camera_model)
+        link_lost = False
+        for k in range(n_frames):
+            t = k * dt
+            tr = sim.truth()
+            world.set_robot_pose((tr.x, tr.y, tr.yaw), (tr.vx, tr.vy, tr.yaw_rate))
+            state = world.state() if k == 0 else world.step(dt)
+            ctx = TrialContext(k, t, link, sim, pipeline)
+            if fault is not None:
+                fault(ctx)
+            rx = link.latest_state()
+            pose = (tr.x, tr.y, tr.yaw) if rx is None else (rx.x, rx.y, rx.yaw)
+            cmd = None
+            if ctx.camera_on:
+                frame = first if k == 0 else renderer.render(state)
+                cmd = pipeline.step(t, frame.jpeg, pose)
+                link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=t)
+                if recorder is not None:
+                    recorder.frame(t, frame.jpeg, pose, cmd, pipeline)
+            reason = link.stop_reason
+            if reason is not None and reason.kind in ("lost_peer",) and not link_lost:
+                link_lost = True
+                log.warning("trial %s/%d: link lost at t = %.2f s: %s", controller, trial_seed, t, reason)
+            lock.step(dt, deliver=not link_lost)
+            ball = state.ball_position[:2]
+            truth = check_truth(t - scenario.release_time, (tr.x, tr.y, tr.yaw), ball, scenario.ball.radius,
+                                L, W, scenario.safe_region)
+            tlog.append(t=t - scenario.release_time, robot=(tr.x, tr.y, tr.yaw), ball=ball,
+                        h=cmd.h if cmd is not None else float("nan"),
+                        command=cmd.u if cmd is not None else (0.0, 0.0),
+                        status=cmd.status if cmd is not None else "no-frame",
+                        solve_ms=cmd.timings_ms.get("planner", 0.0) if cmd is not None else 0.0,
+                        latency_ms=cmd.timings_ms.get("total", 0.0) if cmd is not None else 0.0,
+                        truth=truth)
+            if recorder is not None:
+                recorder.write_json("/truth/ground_truth", t, {
+                    "stamp": t, "robot": [tr.x, tr.y, tr.yaw], "robot_velocity": [tr.vx, tr.vy],
+                    "ball": [float(v) for v in state.ball_position], "ball_phase": state.ball_phase,
+                    "clearance_m": truth.ball_clearance, "wall_margin_m": truth.region_margin}, "go2_safety.GroundTruth")
+        end = sim.truth()
+        faults = [f"{t:.3f}s {r.kind}: {r.detail}" for t, r in link.faults]
+        if recorder is not None:
+            for line in faults:
+                recorder.write_json("/bridge/faults", end.t, {"fault": line}, "go2_safety.BridgeFault")
+    stopped = float(np.hypot(end.vx, end.vy)) < 0.05
+    return TrialResult(tlog, Path(mcap_path) if mcap_path is not None else None, faults, stopped)

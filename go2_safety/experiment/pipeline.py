@@ -1,0 +1,168 @@
+"""The in-process pipeline: camera frame -> perception -> Poisson h(x, t) -> planner -> command.
+
+Each stage has one ``step()``; :class:`Pipeline` chains them for one frame and returns a
+:class:`CommandMsg` that carries the frame's capture stamp (so the frame -> command latency
+is measured end to end) and every stage's wall time. The same stage objects run as
+separate Zenoh nodes (``go2_safety.experiment.nodes``).
+
+Safety rules applied here (the bridge's watchdog adds its own):
+* a frame that perception could not use (gap, stale, undecodable) keeps the last safety
+  field only while it is younger than ``camera.stale_s``; after that the command is zero;
+* a planner that fails (status 'failed') or raises commands zero velocity;
+* a NaN anywhere in the command gives zero velocity.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from go2_safety.config import Config
+from go2_safety.errors import Go2SafetyError, InputError
+
+log = logging.getLogger(__name__)
+
+CONTROLLERS = ("mpc-dcbf", "mpc", "dcbf-op")
+
+
+@dataclass(frozen=True)
+class CommandMsg:
+    """The pipeline's output for one frame.
+
+    Attributes:
+        capture_stamp: camera capture time of the frame this command answers [s].
+        u: (2,) world-frame velocity command [m/s] (zeros unless status is solved/slack).
+        status: planner status ('solved', 'slack', 'failed') or 'stale' / 'error'.
+        h: perceived h at the robot at capture time [m] (NaN when no field).
+        plan: (N+1, 2) planned positions [m] (empty when none).
+        slack: largest DCBF slack of the solution [m].
+        timings_ms: wall time per stage [ms]: perception's decode/segment/grid/flow,
+            'poisson', 'planner', and 'total'.
+        detail: one line on what went wrong ('' when nothing did).
+    """
+
+    capture_stamp: float
+    u: NDArray[np.float64]
+    status: str
+    h: float
+    plan: NDArray[np.float64]
+    slack: float
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    detail: str = ""
+
+    @property
+    def fresh(self) -> bool:
+        return self.status in ("solved", "slack")
+
+
+def _zero(stamp: float, status: str, detail: str, timings: dict[str, float], h: float = float("nan")) -> CommandMsg:
+    return CommandMsg(stamp, np.zeros(2), status, h, np.zeros((0, 2)), 0.0, timings, detail)
+
+
+class PerceptionStage:
+    """Frame -> :class:`perception.pipeline.PerceptionResult`."""
+
+    def __init__(self, config: Config, segmenter=None, camera=None) -> None:
+        from perception import PerceptionPipeline
+
+        self.pipeline = PerceptionPipeline(config, segmenter=segmenter, camera=camera)
+
+    def step(self, stamp: float, image, robot_pose) -> "object":
+        return self.pipeline.step(stamp, image, robot_pose)
+
+
+class SafetyStage:
+    """PerceptionResult -> time-varying :class:`poisson_h.SafetyField` (warm-started)."""
+
+    def __init__(self, config: Config, velocity_source: str = "kf") -> None:
+        from poisson_h import GridGeometry, SafetyFieldBuilder
+
+        if velocity_source not in ("kf", "flow"):
+            raise InputError(f"velocity_source must be 'kf' or 'flow', got {velocity_source!r}")
+        self.velocity_source = velocity_source
+        self.geometry = GridGeometry.from_arena(config.arena)
+        self.builder = SafetyFieldBuilder(self.geometry, config.footprint, config.poisson)
+
+    def velocities(self, p) -> NDArray[np.float64]:
+        """(n, 2) obstacle velocities [m/s]: flow where measured, else the Kalman filter's."""
+        kf = np.asarray(p.velocities_kf, dtype=float).reshape(-1, 2)
+        if self.velocity_source == "kf":
+            return kf
+        flow = np.asarray(p.velocities_flow, dtype=float).reshape(-1, 2)
+        valid = np.asarray(p.flow_valid, dtype=bool).reshape(-1)
+        return np.where(valid[:, None], flow, kf)
+
+    def step(self, p):
+        return self.builder.step(p.static_occupancy, p.dynamic_layers, self.velocities(p), p.stamp)
+
+
+class PlannerStage:
+    """(field, robot state) -> :class:`go2_safety.planning.PlanResult` toward the goal."""
+
+    def __init__(self, config: Config, controller: str | None = None) -> None:
+        from go2_safety.planning import make_planner
+
+        kind = controller or config.controller.kind
+        if kind not in CONTROLLERS:
+            raise InputError(f"controller must be one of {', '.join(CONTROLLERS)}, got {kind!r}")
+        ctl = config.controller
+        if kind != ctl.kind:
+            ctl = ctl.model_copy(update={"kind": kind})
+        self.kind = kind
+        self.planner = make_planner(ctl)
+        self.goal = np.asarray(config.arena.goal, dtype=float)
+
+    def step(self, field, position: NDArray[np.float64], now: float):
+        return self.planner.step(np.asarray(position, dtype=float), float(now), field, self.goal)
+
+
+class Pipeline:
+    """The three stages for one frame; see the module docstring for the safety rules."""
+
+    def __init__(self, config: Config, controller: str | None = None, *, segmenter=None, camera=None,
+                 velocity_source: str = "kf") -> None:
+        self.config = config
+        self.perception = PerceptionStage(config, segmenter, camera)
+        self.safety = SafetyStage(config, velocity_source)
+        self.planner = PlannerStage(config, controller)
+        self.field = None            # newest SafetyField
+        self.field_stamp = -np.inf   # its capture stamp [s]
+        self.last_perception = None
+
+    def step(self, stamp: float, image, robot_pose, now: float | None = None) -> CommandMsg:
+        """Process one frame captured at ``stamp`` [s]; plan from ``robot_pose`` (x, y, yaw) at ``now``."""
+        wall0 = time.perf_counter()
+        now = stamp if now is None else now
+        timings: dict[str, float] = {}
+        try:
+            p = self.perception.pipeline.step(stamp, image, robot_pose)
+            self.last_perception = p
+            timings.update({k: v for k, v in p.timings_ms.items() if k != "total"})
+            if p.ok:
+                w = time.perf_counter()
+                self.field = self.safety.step(p)
+                self.field_stamp = stamp
+                timings["poisson"] = (time.perf_counter() - w) * 1e3
+            if self.field is None or now - self.field_stamp > self.config.camera.stale_s:
+                timings["total"] = (time.perf_counter() - wall0) * 1e3
+                return _zero(stamp, "stale", p.detail or "no fresh safety field", timings)
+            w = time.perf_counter()
+            res = self.planner.step(self.field, np.asarray(robot_pose, dtype=float)[:2], now)
+            timings["planner"] = (time.perf_counter() - w) * 1e3
+        except Exception as err:  # noqa: BLE001 - any stage fault must end in a zero command
+            if isinstance(err, Go2SafetyError):
+                log.error("pipeline stage failed on the frame at %.3f s: %s -> zero command", stamp, err)
+            else:
+                log.exception("pipeline stage raised on the frame at %.3f s -> zero command", stamp)
+            timings["total"] = (time.perf_counter() - wall0) * 1e3
+            return _zero(stamp, "error", f"{type(err).__name__}: {err}", timings)
+        timings["total"] = (time.perf_counter() - wall0) * 1e3
+        u = np.asarray(res.u, dtype=float).reshape(-1)[:2]
+        if res.status == "failed" or not np.all(np.isfinite(u)):
+            return _zero(stamp, "failed", "planner failed", timings, float(res.h_value))
+        plan = np.asarray(res.plan, dtype=float)
+        return CommandMsg(stamp, u, res.status, float(res.h_value), plan[:, :2], float(res.slack), timings)
