@@ -116,6 +116,7 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         segmenter = _prompt_segmenter(first, config) if config.perception.segmenter == "prompt" else None
         pipeline = Pipeline(config, controller, segmenter=segmenter, camera=camera_model)
         link_lost = False
+        snapshot_every = max(1, int(round(0.25 * fps)))
         for k in range(n_frames):
             t = k * dt
             tr = sim.truth()
@@ -148,6 +149,9 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
                         solve_ms=cmd.timings_ms.get("planner", 0.0) if cmd is not None else 0.0,
                         latency_ms=cmd.timings_ms.get("total", 0.0) if cmd is not None else 0.0,
                         truth=truth)
+            if k % snapshot_every == 0 and pipeline.field is not None and len(tlog.snapshots) < 8:
+                tlog.snapshots.append((t - scenario.release_time, np.array(pipeline.field.slices[0]),
+                                       (tr.x, tr.y, tr.yaw), tuple(ball)))
             if recorder is not None:
                 recorder.write_json("/truth/ground_truth", t, {
                     "stamp": t, "robot": [tr.x, tr.y, tr.yaw], "robot_velocity": [tr.vx, tr.vy],

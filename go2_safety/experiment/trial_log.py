@@ -32,6 +32,8 @@ class TrialLog:
     margin: list[float] = field(default_factory=list)                       # true body-to-wall distance [m]
     failure: str = ""
     failure_t: float | None = None
+    #: a few (t [s], h slice at t (rows, cols) [m], robot (x, y, yaw), ball (x, y) or None) for the figures
+    snapshots: list[tuple] = field(default_factory=list)
 
     def append(self, *, t, robot, ball, h, command, status, solve_ms, latency_ms, truth) -> None:
         self.t.append(float(t))
