@@ -1,0 +1,300 @@
+"""Message builders and decoders for the recording channels.
+
+Foxglove well-known schemas (protobuf, from ``foxglove-schemas-protobuf``) carry the data
+Foxglove can display: ``foxglove.CompressedImage`` / ``foxglove.RawImage`` (camera, masks),
+``foxglove.PoseInFrame`` (robot pose), ``foxglove.Grid`` (occupancy, h),
+``foxglove.SceneUpdate`` (ball, robot, plan). The project's own records (commands,
+planner diagnostics, ground truth) are JSON with a JSON Schema (``JSON_SCHEMAS``).
+
+Grids: arrays use the :class:`go2_safety.config.ArenaConfig` convention (row 0 = largest
+y); ``foxglove.Grid`` stores rows from the origin upward, so rows are flipped on write and
+flipped back by :func:`grid_to_array`. Poses are planar: (x, y, yaw) [m, m, rad] in
+``frame_id`` (default ``world``), z = 0.
+
+Decoders accept both encodings a recording may use: protobuf message objects and JSON
+dicts (Foxglove's JSON form: ``timestamp`` = {sec, nsec}, ``data`` base64).
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+from foxglove_schemas_protobuf.Grid_pb2 import Grid
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
+from foxglove_schemas_protobuf.Vector2_pb2 import Vector2
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf.timestamp_pb2 import Timestamp
+
+from go2_safety.errors import InputError, RecordingError
+
+IMAGE_SCHEMAS = ("foxglove.CompressedImage", "foxglove.RawImage")
+
+_NUM = {"type": "number"}
+_VEC = lambda n: {"type": "array", "items": _NUM, "minItems": n, "maxItems": n}  # noqa: E731
+
+#: JSON Schemas of the project's own channels (schema name -> schema). Units in descriptions.
+JSON_SCHEMAS: dict[str, dict[str, Any]] = {
+    "go2_safety.VelocityCommand": {
+        "type": "object",
+        "title": "go2_safety.VelocityCommand",
+        "description": "body velocity command sent to the robot",
+        "properties": {
+            "vx": {**_NUM, "description": "[m/s] forward"},
+            "vy": {**_NUM, "description": "[m/s] left"},
+            "wz": {**_NUM, "description": "[rad/s] yaw rate"},
+            "source": {"type": "string"},
+        },
+        "required": ["vx", "vy", "wz"],
+    },
+    "go2_safety.PlannerDiagnostics": {
+        "type": "object",
+        "title": "go2_safety.PlannerDiagnostics",
+        "description": "one planner step",
+        "properties": {
+            "h": {**_NUM, "description": "safety value at the robot [m]"},
+            "alpha": {**_NUM, "description": "DCBF decay [-]"},
+            "solve_time_s": {**_NUM, "description": "[s]"},
+            "status": {"type": "string", "description": "solver status"},
+            "iterations": {"type": "integer"},
+            "controller": {"type": "string"},
+        },
+        "required": ["h", "alpha", "solve_time_s", "status"],
+    },
+    "go2_safety.GroundTruth": {
+        "type": "object",
+        "title": "go2_safety.GroundTruth",
+        "description": "simulator ground truth of one rendered frame (world frame, metres)",
+        "properties": {
+            "stamp": {**_NUM, "description": "[s] mid-exposure"},
+            "ball_position": {**_VEC(3), "description": "[m] centre"},
+            "ball_velocity": {**_VEC(3), "description": "[m/s]"},
+            "ball_phase": {"type": "string", "description": "held | ramp | floor | stopped"},
+            "ball_center_px": {**_VEC(2), "description": "[px] projection of the centre"},
+            "ball_centroid_px": {"type": ["array", "null"], "items": _NUM, "description": "[px] drawn centroid"},
+            "robot_pose": {**_VEC(3), "description": "x [m], y [m], yaw [rad]"},
+            "robot_velocity": {**_VEC(3), "description": "vx, vy [m/s], wz [rad/s]"},
+            "ball_robot_clearance": {**_NUM, "description": "[m] (< 0: contact)"},
+        },
+        "required": ["stamp", "ball_position", "ball_velocity", "robot_pose"],
+    },
+}
+GENERIC_JSON_SCHEMA = "go2_safety.Json"
+
+
+def check_json(topic: str, schema_name: str, obj: Any) -> None:
+    """Raise RecordingError naming the channel if obj lacks a required key of its schema or is not an object."""
+    schema = JSON_SCHEMAS.get(schema_name)
+    if not isinstance(obj, dict):
+        raise RecordingError(f"channel {topic!r}: a JSON message must be a mapping, got {type(obj).__name__}")
+    if schema is None:
+        return
+    missing = [k for k in schema["required"] if k not in obj]
+    if missing:
+        raise RecordingError(f"channel {topic!r} ({schema_name}): missing required key(s) {missing}")
+
+
+# --- time ----------------------------------------------------------------------------
+def to_ns(stamp: float) -> int:
+    """Seconds -> integer nanoseconds (the MCAP log time). Stamps must be finite and >= 0."""
+    if not (isinstance(stamp, (int, float)) and math.isfinite(stamp) and stamp >= 0):
+        raise InputError(f"stamp must be a finite time >= 0 in seconds, got {stamp!r}")
+    return int(round(stamp * 1e9))
+
+
+def timestamp(stamp: float) -> Timestamp:
+    ns = to_ns(stamp)
+    return Timestamp(seconds=ns // 1_000_000_000, nanos=ns % 1_000_000_000)
+
+
+def _pose(x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> Pose:
+    return Pose(position=Vector3(x=x, y=y, z=z),
+                orientation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
+
+
+def _color(rgba: Sequence[float]) -> Color:
+    r, g, b, a = rgba
+    return Color(r=r, g=g, b=b, a=a)
+
+
+# --- builders ------------------------------------------------------------------------
+def compressed_image(stamp: float, data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> CompressedImage:
+    return CompressedImage(timestamp=timestamp(stamp), frame_id=frame_id, data=bytes(data), format=fmt)
+
+
+_RAW_ENCODINGS = {1: "mono8", 3: "bgr8", 4: "bgra8"}
+
+
+def raw_image(stamp: float, image: np.ndarray, frame_id: str = "camera") -> RawImage:
+    """uint8 image (H, W) mono8, (H, W, 3) bgr8 or (H, W, 4) bgra8 -> foxglove.RawImage."""
+    img = np.ascontiguousarray(image)
+    ch = 1 if img.ndim == 2 else (img.shape[2] if img.ndim == 3 else 0)
+    if img.dtype != np.uint8 or ch not in _RAW_ENCODINGS:
+        raise InputError(f"raw images must be uint8 (H, W), (H, W, 3) or (H, W, 4), got {img.dtype} {img.shape}")
+    h, w = img.shape[:2]
+    return RawImage(timestamp=timestamp(stamp), frame_id=frame_id, width=w, height=h,
+                    encoding=_RAW_ENCODINGS[ch], step=w * ch, data=img.tobytes())
+
+
+def pose_in_frame(stamp: float, x: float, y: float, yaw: float, frame_id: str = "world", z: float = 0.0) -> PoseInFrame:
+    return PoseInFrame(timestamp=timestamp(stamp), frame_id=frame_id, pose=_pose(x, y, z, yaw))
+
+
+_GRID_TYPES = {
+    np.dtype(np.uint8): PackedElementField.UINT8, np.dtype(np.int8): PackedElementField.INT8,
+    np.dtype(np.uint16): PackedElementField.UINT16, np.dtype(np.int16): PackedElementField.INT16,
+    np.dtype(np.float32): PackedElementField.FLOAT32, np.dtype(np.float64): PackedElementField.FLOAT64,
+}
+_GRID_DTYPES = {v: k for k, v in _GRID_TYPES.items()}
+
+
+def grid(stamp: float, array: np.ndarray, origin: tuple[float, float], resolution: float,
+         field: str = "value", frame_id: str = "world") -> Grid:
+    """2-D array (rows, cols), row 0 = largest y, cell edge resolution [m], lower-left corner origin [m] -> foxglove.Grid."""
+    a = np.asarray(array)
+    if a.ndim != 2 or a.dtype not in _GRID_TYPES:
+        raise InputError(f"grid must be a 2-D array of {sorted(str(d) for d in _GRID_TYPES)}, got {a.dtype} {a.shape}")
+    if not (resolution > 0 and math.isfinite(resolution)):
+        raise InputError(f"grid resolution must be > 0 m, got {resolution}")
+    rows, cols = a.shape
+    data = np.ascontiguousarray(a[::-1]).astype(a.dtype.newbyteorder("<"), copy=False)
+    return Grid(
+        timestamp=timestamp(stamp), frame_id=frame_id, pose=_pose(origin[0], origin[1]), column_count=cols,
+        cell_size=Vector2(x=resolution, y=resolution), row_stride=cols * a.itemsize, cell_stride=a.itemsize,
+        fields=[PackedElementField(name=field, offset=0, type=_GRID_TYPES[a.dtype])], data=data.tobytes(),
+    )
+
+
+@dataclass(frozen=True)
+class Sphere:
+    id: str
+    center: tuple[float, float, float]  # [m]
+    radius: float  # [m]
+    rgba: tuple[float, float, float, float] = (0.85, 0.1, 0.1, 1.0)
+
+
+@dataclass(frozen=True)
+class Box:
+    id: str
+    center: tuple[float, float, float]  # [m]
+    size: tuple[float, float, float]  # length, width, height [m]
+    yaw: float = 0.0  # [rad]
+    rgba: tuple[float, float, float, float] = (0.25, 0.25, 0.27, 1.0)
+
+
+@dataclass(frozen=True)
+class Polyline:
+    id: str
+    points: np.ndarray  # (N, 2) or (N, 3) [m]
+    rgba: tuple[float, float, float, float] = (0.1, 0.4, 0.95, 1.0)
+    thickness: float = 0.02  # [m]
+
+
+def scene_update(stamp: float, items: Sequence[Sphere | Box | Polyline], frame_id: str = "world") -> SceneUpdate:
+    """One foxglove.SceneEntity per item (its id names the entity; a later update with the same id replaces it)."""
+    ts = timestamp(stamp)
+    entities = []
+    for it in items:
+        ent = SceneEntity(timestamp=ts, frame_id=frame_id, id=it.id)
+        if isinstance(it, Sphere):
+            d = 2.0 * it.radius
+            ent.spheres.append(SpherePrimitive(pose=_pose(*it.center), size=Vector3(x=d, y=d, z=d), color=_color(it.rgba)))
+        elif isinstance(it, Box):
+            ent.cubes.append(CubePrimitive(pose=_pose(*it.center, yaw=it.yaw), size=Vector3(x=it.size[0], y=it.size[1], z=it.size[2]),
+                                           color=_color(it.rgba)))
+        elif isinstance(it, Polyline):
+            pts = np.asarray(it.points, dtype=float)
+            if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+                raise InputError(f"polyline {it.id!r}: points must have shape (N, 2) or (N, 3), got {pts.shape}")
+            if pts.shape[1] == 2:
+                pts = np.column_stack([pts, np.zeros(len(pts))])
+            ent.lines.append(LinePrimitive(type=LinePrimitive.LINE_STRIP, pose=_pose(0, 0), thickness=it.thickness,
+                                           points=[Point3(x=p[0], y=p[1], z=p[2]) for p in pts], color=_color(it.rgba)))
+        else:
+            raise InputError(f"scene items must be Sphere, Box or Polyline, got {type(it).__name__}")
+        entities.append(ent)
+    return SceneUpdate(entities=entities)
+
+
+# --- decoders (protobuf objects or Foxglove-JSON dicts) ---------------------------------
+def _field(msg: Any, name: str, default: Any = None) -> Any:
+    if isinstance(msg, dict):
+        return msg.get(name, default)
+    return getattr(msg, name, default)
+
+
+def _bytes(value: Any) -> bytes:
+    if isinstance(value, (bytes, bytearray)):
+        return bytes(value)
+    if isinstance(value, str):
+        return base64.b64decode(value)
+    if isinstance(value, list):
+        return bytes(value)
+    raise RecordingError(f"image data must be bytes or base64 text, got {type(value).__name__}")
+
+
+def decode_image(topic: str, schema_name: str, msg: Any) -> np.ndarray:
+    """A CompressedImage or RawImage (protobuf or JSON) -> uint8 BGR (H, W, 3) or mono (H, W)."""
+    if schema_name == "foxglove.CompressedImage":
+        buf = np.frombuffer(_bytes(_field(msg, "data", b"")), np.uint8)
+        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+        if img is None:
+            raise RecordingError(f"channel {topic!r}: cannot decode the {_field(msg, 'format', '?')!r} image")
+        return img
+    if schema_name == "foxglove.RawImage":
+        w, h = int(_field(msg, "width", 0)), int(_field(msg, "height", 0))
+        enc = str(_field(msg, "encoding", ""))
+        data = _bytes(_field(msg, "data", b""))
+        ch = {"mono8": 1, "8UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3, "bgra8": 4, "rgba8": 4}.get(enc)
+        if ch is None:
+            raise RecordingError(f"channel {topic!r}: unsupported RawImage encoding {enc!r} (use mono8/bgr8/rgb8/bgra8/rgba8)")
+        step = int(_field(msg, "step", 0)) or w * ch
+        if w <= 0 or h <= 0 or len(data) < step * h or step < w * ch:
+            raise RecordingError(f"channel {topic!r}: RawImage {w}x{h} {enc} step {step} does not fit {len(data)} bytes")
+        img = np.frombuffer(data, np.uint8)[: step * h].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
+        if enc == "rgb8":
+            img = img[..., ::-1]
+        elif enc == "rgba8":
+            img = img[..., [2, 1, 0, 3]]
+        return np.ascontiguousarray(img[..., 0] if ch == 1 else img)
+    raise RecordingError(f"channel {topic!r} has schema {schema_name!r}, expected one of {IMAGE_SCHEMAS}")
+
+
+def grid_to_array(msg: Grid) -> tuple[np.ndarray, tuple[float, float], float]:
+    """foxglove.Grid (single field) -> (array (rows, cols) with row 0 = largest y, origin (x, y) [m], resolution [m])."""
+    if len(msg.fields) != 1:
+        raise RecordingError(f"grid has {len(msg.fields)} fields; only single-field grids are supported")
+    dtype = _GRID_DTYPES.get(msg.fields[0].type)
+    if dtype is None:
+        raise RecordingError(f"grid field type {msg.fields[0].type} is not supported")
+    cols = msg.column_count
+    rows = len(msg.data) // max(msg.row_stride, 1)
+    raw = np.frombuffer(msg.data, np.uint8)[: rows * msg.row_stride].reshape(rows, msg.row_stride)
+    arr = raw[:, msg.fields[0].offset: msg.fields[0].offset + cols * msg.cell_stride]
+    arr = arr.reshape(rows, cols, msg.cell_stride)[..., : dtype.itemsize].copy().view(dtype.newbyteorder("<"))
+    arr = arr.reshape(rows, cols).astype(dtype)[::-1].copy()
+    return arr, (msg.pose.position.x, msg.pose.position.y), msg.cell_size.x
+
+
+def pose_to_xyyaw(msg: PoseInFrame) -> tuple[float, float, float]:
+    """foxglove.PoseInFrame -> (x [m], y [m], yaw [rad]) (yaw from the quaternion's rotation about z)."""
+    q = msg.pose.orientation
+    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return msg.pose.position.x, msg.pose.position.y, yaw

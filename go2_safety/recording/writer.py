@@ -1,0 +1,156 @@
+"""MCAP recorder: Foxglove protobuf channels plus JSON channels, small chunks, summary always written.
+
+Usage::
+
+    with Recorder("run.mcap") as rec:
+        rec.write_image("/camera/image", t, jpeg_bytes)
+        rec.write_pose("/robot/pose", t, x, y, yaw)
+        rec.write_json("/planner/diagnostics", t, {"h": 0.4, "alpha": 0.8, ...},
+                       schema="go2_safety.PlannerDiagnostics")
+
+Stamps are seconds in the recorder's clock (simulation time, or Unix time on the robot);
+the MCAP log time is the stamp in nanoseconds. Messages are written to chunks of at most
+``chunk_size`` bytes (before compression), so a crash loses at most the open chunk; leaving
+the ``with`` block, also by an exception, writes the summary and footer.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import register_schema
+
+from go2_safety import __version__
+from go2_safety.errors import InputError, RecordingError
+from go2_safety.recording import messages as m
+
+log = logging.getLogger(__name__)
+
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+class Recorder:
+    """Writes one MCAP file. Use as a context manager (or call :meth:`close`)."""
+
+    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, compression: str = "zstd",
+                 metadata: dict[str, str] | None = None) -> None:
+        if compression not in _COMPRESSION:
+            raise InputError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
+        if chunk_size < 1024:
+            raise InputError(f"chunk_size must be >= 1024 bytes, got {chunk_size}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        self._writer = McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._writer.start(profile="", library=f"go2-safety {__version__}")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, tuple[int, str, str]] = {}  # topic -> (id, schema name, encoding)
+        self._counts: dict[str, int] = {}
+        self._closed = False
+        if metadata:
+            self._writer.add_metadata("go2_safety", {str(k): str(v) for k, v in metadata.items()})
+
+    # --- channels --------------------------------------------------------------------
+    def _channel(self, topic: str, schema_name: str, encoding: str, register) -> int:
+        if self._closed:
+            raise RecordingError(f"{self.path}: recorder is closed; cannot write to {topic!r}")
+        ch = self._channels.get(topic)
+        if ch is not None:
+            if (ch[1], ch[2]) != (schema_name, encoding):
+                raise RecordingError(f"channel {topic!r} was opened as {ch[1]} ({ch[2]}); cannot write a {schema_name} ({encoding})")
+            return ch[0]
+        if schema_name not in self._schemas:
+            self._schemas[schema_name] = register()
+        cid = self._writer.register_channel(topic=topic, message_encoding=encoding, schema_id=self._schemas[schema_name])
+        self._channels[topic] = (cid, schema_name, encoding)
+        return cid
+
+    def write_protobuf(self, topic: str, stamp: float, message: Any) -> None:
+        """Write any protobuf message; its full type name is the schema name."""
+        cls = type(message)
+        cid = self._channel(topic, cls.DESCRIPTOR.full_name, MessageEncoding.Protobuf,
+                            lambda: register_schema(self._writer, cls))
+        self._add(topic, cid, stamp, message.SerializeToString())
+
+    def write_json(self, topic: str, stamp: float, obj: dict[str, Any], schema: str = m.GENERIC_JSON_SCHEMA) -> None:
+        """Write a JSON object; ``schema`` names one of ``messages.JSON_SCHEMAS`` (checked) or the generic object schema."""
+        m.check_json(topic, schema, obj)
+        body = m.JSON_SCHEMAS.get(schema, {"type": "object", "title": schema})
+
+        def reg() -> int:
+            return self._writer.register_schema(name=schema, encoding=SchemaEncoding.JSONSchema,
+                                                data=json.dumps(body).encode())
+
+        cid = self._channel(topic, schema, MessageEncoding.JSON, reg)
+        try:
+            data = json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_json_default).encode()
+        except (TypeError, ValueError) as err:
+            raise RecordingError(f"channel {topic!r}: message is not JSON-serialisable ({err})") from None
+        self._add(topic, cid, stamp, data)
+
+    def _add(self, topic: str, cid: int, stamp: float, data: bytes) -> None:
+        t = m.to_ns(stamp)
+        self._writer.add_message(channel_id=cid, log_time=t, publish_time=t, data=data,
+                                 sequence=self._counts.get(topic, 0))
+        self._counts[topic] = self._counts.get(topic, 0) + 1
+
+    # --- typed helpers ---------------------------------------------------------------
+    def write_image(self, topic: str, stamp: float, data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> None:
+        """Compressed camera frame (jpeg/png bytes) as foxglove.CompressedImage."""
+        self.write_protobuf(topic, stamp, m.compressed_image(stamp, data, fmt, frame_id))
+
+    def write_raw_image(self, topic: str, stamp: float, image: np.ndarray, frame_id: str = "camera") -> None:
+        """Uncompressed uint8 image (mono8 / bgr8 / bgra8) as foxglove.RawImage."""
+        self.write_protobuf(topic, stamp, m.raw_image(stamp, image, frame_id))
+
+    def write_pose(self, topic: str, stamp: float, x: float, y: float, yaw: float, frame_id: str = "world") -> None:
+        """Planar pose (x, y [m], yaw [rad]) as foxglove.PoseInFrame."""
+        self.write_protobuf(topic, stamp, m.pose_in_frame(stamp, x, y, yaw, frame_id))
+
+    def write_grid(self, topic: str, stamp: float, array: np.ndarray, origin: tuple[float, float], resolution: float,
+                   field: str = "value", frame_id: str = "world") -> None:
+        """2-D grid (rows, cols; row 0 = largest y), lower-left corner origin [m], cell size [m] as foxglove.Grid."""
+        self.write_protobuf(topic, stamp, m.grid(stamp, array, origin, resolution, field, frame_id))
+
+    def write_scene(self, topic: str, stamp: float, items: Sequence[m.Sphere | m.Box | m.Polyline],
+                    frame_id: str = "world") -> None:
+        """Spheres, boxes and polylines as one foxglove.SceneUpdate."""
+        self.write_protobuf(topic, stamp, m.scene_update(stamp, items, frame_id))
+
+    # --- lifetime --------------------------------------------------------------------
+    @property
+    def message_counts(self) -> dict[str, int]:
+        return dict(self._counts)
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+        log.info("recorded %s: %s", self.path, self._counts)
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON-serialisable")
