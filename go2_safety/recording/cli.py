@@ -1,0 +1,155 @@
+"""CLI: ``record-scenario``, ``recording info``, ``recording replay`` and ``bench recording``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from go2_safety.config import Config, load_config
+from go2_safety.recording.reader import RecordingReader
+from go2_safety.recording.writer import Recorder
+
+
+def register(reg) -> None:
+    p = reg.command("record-scenario", "render the dodgeball scenario into an MCAP recording", _record)
+    p.add_argument("--seed", type=int, default=None, help="randomise foot speed, ramp heading and launch offset with this seed")
+    p.add_argument("--scenario", default=None, help="scenario YAML (default: the built-in dodgeball scenario)")
+    p.add_argument("--config", default=None, help="main config YAML for the camera and chunking (default: built-in)")
+    p.add_argument("--out", required=True, help="output .mcap file")
+    p.add_argument("--duration", type=float, default=3.0, help="[s]")
+    p.add_argument("--fps", type=float, default=None, help="frame rate [1/s] (default: camera.fps)")
+    p.add_argument("--jpeg-quality", type=int, default=None, help="[10-100] (default: camera.jpeg_quality)")
+
+    p = reg.group_command("recording", "info", "list the channels of a recording (and what a damaged file lost)", _info)
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = reg.group_command("recording", "replay", "read a recording through, optionally paced in real time", _replay)
+    p.add_argument("file")
+    p.add_argument("--topics", nargs="*", default=None, help="only these topics")
+    p.add_argument("--start", type=float, default=None, help="first log time [s]")
+    p.add_argument("--end", type=float, default=None, help="stop before this log time [s]")
+    p.add_argument("--realtime", action="store_true", help="pace messages at their recorded rate")
+    p.add_argument("--speed", type=float, default=1.0, help="pacing factor with --realtime [-]")
+    p.add_argument("--no-recover", action="store_true", help="fail on a truncated file instead of reading its intact part")
+
+    p = reg.bench("recording", "record and replay throughput of 640x480 JPEG frames", _bench)
+    p.add_argument("--frames", type=int, default=600, help="frames to record and replay [-]")
+
+
+def _config(path: str | None) -> Config:
+    return load_config(path) if path else Config()
+
+
+def _record(args: argparse.Namespace) -> int:
+    from go2_safety.recording.scenario_recording import record_scenario
+    from go2_safety.scene import ScenarioConfig, load_scenario
+
+    cfg = _config(args.config)
+    sc = load_scenario(args.scenario) if args.scenario else ScenarioConfig()
+    if args.seed is not None:
+        sc = sc.sample(args.seed)
+    counts = record_scenario(sc, args.out, cfg.camera, duration=args.duration, fps=args.fps or cfg.camera.fps,
+                             jpeg_quality=args.jpeg_quality, chunk_size=cfg.recording.chunk_size, seed=args.seed)
+    size = Path(args.out).stat().st_size
+    print(f"wrote {args.out} ({size / 1e6:.2f} MB): foot speed {sc.foot_speed:.2f} m/s, "
+          f"heading {sc.ramp.heading:.3f} rad, offset {sc.launch_offset:+.3f} m; {counts}")
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    reader = RecordingReader(args.file)
+    chans = reader.channels()
+    out = {
+        "file": args.file,
+        "bytes": reader.size,
+        "summary": reader.summary is not None,
+        "channels": {t: {"schema": c.schema_name, "encoding": c.encoding, "messages": c.count} for t, c in chans.items()},
+        "recovery": None if reader.report is None else str(reader.report),
+    }
+    if reader.summary is not None and reader.summary.statistics is not None:
+        st = reader.summary.statistics
+        out["start_s"], out["end_s"] = st.message_start_time * 1e-9, st.message_end_time * 1e-9
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{args.file}: {reader.size} bytes, summary {'present' if out['summary'] else 'MISSING'}")
+        for t, c in out["channels"].items():
+            print(f"  {t:28s} {c['schema']:30s} {c['encoding']:9s} {c['messages']}")
+        if out["recovery"]:
+            print(out["recovery"])
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    reader = RecordingReader(args.file, recover=not args.no_recover)
+    counts: Counter[str] = Counter()
+    first = last = None
+    t0 = time.perf_counter()
+    for msg in reader.messages(args.topics, args.start, args.end, args.realtime, args.speed):
+        counts[msg.topic] += 1
+        first = msg.stamp if first is None else first
+        last = msg.stamp
+    wall = time.perf_counter() - t0
+    span = 0.0 if first is None else last - first
+    print(f"replayed {sum(counts.values())} messages over {span:.3f} s of log time in {wall:.3f} s: {dict(counts)}")
+    if reader.report is not None:
+        print(reader.report)
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World
+
+    cfg = Config()
+    sc = ScenarioConfig()
+    renderer = SceneRenderer(sc, OverheadCamera.from_config(cfg.camera), cfg.camera.jpeg_quality)
+    world = World(sc)
+    dt = 1.0 / cfg.camera.fps
+    t = time.perf_counter()
+    frames = [renderer.render(world.step(dt)) for _ in range(min(args.frames, 240))]
+    render_ms = (time.perf_counter() - t) / len(frames) * 1e3
+    jpegs = [frames[k % len(frames)].jpeg for k in range(args.frames)]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.mcap"
+        t = time.perf_counter()
+        with Recorder(path, chunk_size=cfg.recording.chunk_size) as rec:
+            for k, jpeg in enumerate(jpegs):
+                rec.write_image("/camera/image", k * dt, jpeg)
+        record_s = time.perf_counter() - t
+        reader = RecordingReader(path)
+        t = time.perf_counter()
+        n = sum(1 for _ in reader.messages("/camera/image"))
+        replay_s = time.perf_counter() - t
+        t = time.perf_counter()
+        m = sum(int(img.shape[0] > 0) for _, img in reader.images("/camera/image"))
+        decode_s = time.perf_counter() - t
+        size = path.stat().st_size
+    fps = cfg.camera.fps
+    res = {
+        "bench": "recording",
+        "frames": args.frames,
+        "image": f"{cfg.camera.width}x{cfg.camera.height} jpeg q{cfg.camera.jpeg_quality}",
+        "mean_jpeg_kb": round(float(np.mean([len(j) for j in jpegs])) / 1e3, 1),
+        "file_mb": round(size / 1e6, 2),
+        "render_ms_per_frame": round(render_ms, 2),
+        "record_fps": round(args.frames / record_s, 1),
+        "replay_read_fps": round(n / replay_s, 1),
+        "replay_read_x_realtime_60fps": round(n / replay_s / fps, 1),
+        "replay_read_decode_jpeg_fps": round(m / decode_s, 1),
+        "target_replay_x_realtime": 10.0,
+        "opencv_threads": cv2.getNumThreads(),
+    }
+    if args.json:
+        print(json.dumps(res))
+    else:
+        for k, v in res.items():
+            print(f"{k:32s} {v}")
+    return 0
