@@ -63,22 +63,30 @@ class TrialResult:
     robot_stopped: bool = True   # |v| of the robot < 0.05 m/s at the end of the run
 
 
-def _prompt_segmenter(frame, config: Config):
-    """The simulated operator's clicks: positive prompts on the ball, negatives around it (first frame)."""
-    from perception.segmentation.prompt import PromptSegmenter
-
-    truth = frame.truth
+def operator_prompts(truth) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
+    """The simulated operator's clicks on the first frame: positive prompts on the ball,
+    negative prompts on the floor and on the robot (full-resolution pixels (u, v))."""
     ys, xs = np.nonzero(truth.ball_mask)
     if xs.size == 0:
-        return None
+        return (), ()
     c = np.array([xs.mean(), ys.mean()])
-    r = max(2.0, 0.5 * np.sqrt(xs.size / np.pi))
-    pos = c + np.array([[0, 0], [r * 0.5, 0], [-r * 0.5, 0], [0, r * 0.5], [0, -r * 0.5]])
+    r = 0.35 * np.sqrt(xs.size / np.pi)
+    pos = c + np.array([[0, 0], [r, 0], [-r, 0], [0, r], [0, -r]])
     h, w = truth.ball_mask.shape
-    neg = np.array([[w * 0.2, h * 0.2], [w * 0.8, h * 0.2], [w * 0.2, h * 0.8], [w * 0.8, h * 0.8], [w * 0.5, h * 0.5]])
-    rx, ry = truth.robot_mask.nonzero()[1].mean(), truth.robot_mask.nonzero()[0].mean()
-    neg = np.vstack([neg, [[rx, ry]]])
-    return PromptSegmenter(frame.bgr, pos, neg, radius=config.perception.prompt_radius_px)
+    neg = [(w * 0.2, h * 0.2), (w * 0.8, h * 0.2), (w * 0.2, h * 0.8), (w * 0.8, h * 0.8), (w * 0.5, h * 0.5)]
+    ry, rx = np.nonzero(truth.robot_mask)
+    if rx.size:
+        neg.append((float(rx.mean()), float(ry.mean())))
+    return tuple(map(tuple, pos.tolist())), tuple(neg)
+
+
+def with_operator_prompts(config: Config, truth) -> Config:
+    """``config`` with prompts clicked on ``truth`` when the prompt segmenter has none configured."""
+    p = config.perception
+    if p.segmenter != "prompt" or p.positive_prompts:
+        return config
+    pos, neg = operator_prompts(truth)
+    return config.model_copy(update={"perception": p.model_copy(update={"positive_prompts": pos, "negative_prompts": neg})})
 
 
 def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, duration_s: float = 4.0,
@@ -86,7 +94,6 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
               trial_seed: int = 0) -> TrialResult:
     """Run one closed-loop trial; see the module docstring. Times in the log are since ball release."""
     from bridge import Go2Link, Lockstep, ManualClock, SimGo2
-    from perception.geometry import CameraModel
 
     fps = config.camera.fps
     dt = 1.0 / fps
@@ -112,9 +119,7 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         lock = Lockstep(link, sim, clock)
         lock.wait_connected()
         first = renderer.render(world.state())
-        camera_model = CameraModel.from_homography(first.truth.floor_homography, config.camera)
-        segmenter = _prompt_segmenter(first, config) if config.perception.segmenter == "prompt" else None
-        pipeline = Pipeline(config, controller, segmenter=segmenter, camera=camera_model)
+        pipeline = Pipeline(with_operator_prompts(config, first.truth), controller)
         link_lost = False
         snapshot_every = max(1, int(round(0.25 * fps)))
         for k in range(n_frames):

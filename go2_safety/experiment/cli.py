@@ -1,0 +1,132 @@
+"""CLI of the integrated system: ``experiment dodgeball``, ``replay``, ``run``, ``bench pipeline``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from go2_safety.config import Config, load_config
+from go2_safety.experiment.pipeline import CONTROLLERS
+
+DEFAULT_RECORDING = "data/recordings/dodgeball_seed0.mcap"
+
+
+def _config(path: str | None) -> Config:
+    return load_config(path) if path else load_config(Path(__file__).resolve().parents[2] / "configs" / "sim.yaml") \
+        if (Path(__file__).resolve().parents[2] / "configs" / "sim.yaml").is_file() else Config()
+
+
+def _progress(total: int, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="trial" if desc.startswith("trial") else "frame",
+                file=sys.stderr, disable=None, leave=False)
+
+
+def _dodgeball(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.campaign import CampaignSpec, run_campaign
+    from go2_safety.experiment.report import plot_h_over_time, plot_snapshots, table
+    from go2_safety.scene import ScenarioConfig, load_scenario
+
+    cfg = _config(args.config)
+    base = load_scenario(args.scenario) if args.scenario else ScenarioConfig()
+    controllers = CONTROLLERS if args.controller == "all" else (args.controller,)
+    out = Path(args.out)
+    spec = CampaignSpec(controllers=controllers, trials=args.trials, seed=args.seed, duration_s=args.duration,
+                        randomize=not args.fixed, out_dir=out, record=not args.no_record)
+    bar = _progress(spec.trials * len(controllers), "trials")
+    try:
+        result = run_campaign(cfg, base, spec, progress=lambda: bar.update(1))
+    finally:
+        bar.close()
+    logs = result.pop("logs")
+    first = {c: rs[0].log for c, rs in logs.items()}
+    a, s = cfg.arena.origin, cfg.arena.size
+    figs = [str(plot_h_over_time(first, out / "fig5_h_over_time.png",
+                                 f"trial 0 (ball {logs[controllers[0]][0].log.scenario['foot_speed']:.2f} m/s)")),
+            str(plot_snapshots(first, out / "fig5_snapshots.png", (a[0], a[0] + s[0], a[1], a[1] + s[1])))]
+    result["figures"] = figs
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(result, indent=2))
+    print(table(result["controllers"]))
+    print(f"figures: {', '.join(figs)}; MCAPs: {out / 'mcap'}; summary: {out / 'summary.json'}")
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.replay import ReplayOptions, replay
+    from go2_safety.recording import RecordingReader
+
+    cfg = _config(args.config)
+    out = Path(args.out) if args.out else Path("out/replay") / (Path(args.recording).stem + "_annotated.mcap")
+    channels = RecordingReader(args.recording).channels()
+    n = channels.get(args.camera_topic)
+    bar = _progress(n.message_count if n and n.message_count else 0, "frames")
+    try:
+        summary = replay(args.recording, cfg, out, ReplayOptions(args.controller, args.camera_topic,
+                                                                 realtime=args.realtime),
+                         progress=lambda t: bar.update(1))
+    finally:
+        bar.close()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for k, v in summary.items():
+            print(f"{k:>22}: {v}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.live import run_live
+
+    cfg = load_config(args.config)
+    return run_live(cfg, controller=args.controller, assume_yes=args.yes, duration_s=args.duration)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.bench import bench_pipeline
+
+    result = bench_pipeline(_config(args.config), args.recording, args.controller, args.repeat)
+    print(json.dumps(result) if args.json else json.dumps(result, indent=2))
+    return 0
+
+
+def register(reg) -> None:
+    p = reg.group_command("experiment", "dodgeball",
+                          "closed-loop dodgeball experiment (paper Sec. V) on the simulated Go2 over loopback Zenoh",
+                          _dodgeball)
+    p.add_argument("--controller", choices=(*CONTROLLERS, "all"), default="all")
+    p.add_argument("--trials", type=int, default=20, help="trials per controller")
+    p.add_argument("--seed", type=int, default=0, help="base seed of the scenario draws")
+    p.add_argument("--scenario", default=None, help="scenario YAML (default: the built-in one)")
+    p.add_argument("--config", default=None, help="config YAML (default: configs/sim.yaml)")
+    p.add_argument("--duration", type=float, default=4.0, help="simulated length of a trial [s]")
+    p.add_argument("--fixed", action="store_true", help="run the scenario as given, no per-trial randomisation")
+    p.add_argument("--no-record", action="store_true", help="write no MCAP per trial")
+    p.add_argument("--out", default="out/experiment", help="output folder (MCAPs, PNGs, summary.json)")
+    p.add_argument("--json", action="store_true", help="print one JSON object last")
+
+    p = reg.command("replay", "perception, h and the planner on a recording (open loop) -> annotated MCAP", _replay)
+    p.add_argument("recording", help="MCAP file with a camera topic")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None)
+    p.add_argument("--config", default=None, help="config YAML (default: configs/sim.yaml)")
+    p.add_argument("--out", default=None, help="annotated MCAP (default: out/replay/NAME_annotated.mcap)")
+    p.add_argument("--camera-topic", default="/camera/image")
+    p.add_argument("--realtime", action="store_true", help="pace frames at the recorded rate")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    p = reg.command("run", "the live experiment: camera + planner + the robot bridge, recorded to MCAP", _run)
+    p.add_argument("--config", required=True, help="e.g. configs/lab.yaml")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    p.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+
+    p = reg.bench("pipeline", "per-stage and end-to-end frame -> command latency on a shipped recording", _bench)
+    p.add_argument("--recording", default=DEFAULT_RECORDING)
+    p.add_argument("--config", default=None)
+    p.add_argument("--controller", choices=CONTROLLERS, default="mpc-dcbf")
+    p.add_argument("--repeat", type=int, default=2, help="passes over the recording (the first warms up)")

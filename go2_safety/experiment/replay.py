@@ -1,0 +1,144 @@
+"""Open-loop replay: perception, h and the planner on a recording, written to an annotated MCAP.
+
+The robot's pose comes from the recording (``/robot/pose``, the newest pose at or before
+each frame); the commands are computed and recorded, never sent. Works on recordings made
+by ``record-scenario``, by ``experiment dodgeball`` and by other tools, as long as they
+carry a foxglove.CompressedImage or foxglove.RawImage camera topic (protobuf or JSON).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from go2_safety.config import Config
+from go2_safety.errors import ConfigError, RecordingError
+from go2_safety.experiment.annotations import AnnotatedRecorder
+from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.recording import RecordingReader, decode_image, pose_to_xyyaw
+
+log = logging.getLogger(__name__)
+
+CAMERA_TOPIC = "/camera/image"
+POSE_TOPIC = "/robot/pose"
+INFO_TOPIC = "/camera/info"
+MASK_TOPIC = "/truth/mask"
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    controller: str | None = None     # None: config.controller.kind
+    camera_topic: str = CAMERA_TOPIC
+    pose_topic: str = POSE_TOPIC
+    realtime: bool = False
+    start: float | None = None        # [s] log time
+    end: float | None = None          # [s] log time
+
+
+def _first(reader: RecordingReader, topic: str):
+    for msg in reader.messages(topic):
+        return msg
+    return None
+
+
+def replay_config(config: Config, reader: RecordingReader, camera_topic: str) -> Config:
+    """Fill what a replay needs and the config lacks from the recording itself: the homography
+    (``/camera/info``) and, for the prompt segmenter, clicks on the first frame's ground-truth
+    mask (``/truth/mask``, recordings of the simulator only)."""
+    cam, per = config.camera, config.perception
+    channels = reader.channels()
+    if camera_topic not in channels:
+        raise RecordingError(f"{reader.path}: no camera channel {camera_topic!r}; channels: {sorted(channels)} "
+                             "(pass --camera-topic)")
+    updates = {}
+    if cam.homography is None and not cam.floor_points and INFO_TOPIC in channels:
+        info = _first(reader, INFO_TOPIC).message
+        hom = info.get("pixel_to_floor_homography") if isinstance(info, dict) else None
+        if hom is not None:
+            intr = info.get("K")
+            updates["camera"] = cam.model_copy(update={
+                "homography": tuple(tuple(float(v) for v in row) for row in hom),
+                "intrinsics": None if intr is None else (intr[0][0], intr[1][1], intr[0][2], intr[1][2]),
+                "width": int(info.get("width", cam.width)), "height": int(info.get("height", cam.height))})
+    if per.segmenter == "prompt" and not per.positive_prompts:
+        if MASK_TOPIC not in channels:
+            raise ConfigError("perception.positive_prompts: the prompt segmenter needs clicks on the obstacle "
+                              "(or use perception.segmenter: background / cnn); this recording has no ground-truth "
+                              "mask to click on")
+        from go2_safety.experiment.dodgeball import operator_prompts
+
+        msg = _first(reader, MASK_TOPIC)
+        labels = decode_image(MASK_TOPIC, msg.schema_name, msg.message)
+        labels = labels if labels.ndim == 2 else labels[..., 0]
+
+        class _Truth:  # what operator_prompts reads
+            ball_mask = labels == 255
+            robot_mask = labels == 128
+
+        pos, neg = operator_prompts(_Truth)
+        if not pos:
+            raise ConfigError("perception.positive_prompts: the ball is not visible in the recording's first "
+                              "frame; give prompts in the config")
+        updates["perception"] = per.model_copy(update={"positive_prompts": pos, "negative_prompts": neg})
+    return config.model_copy(update=updates) if updates else config
+
+
+def _image_payload(msg):
+    """JPEG/PNG bytes for protobuf CompressedImage (perception decodes them), else a decoded image."""
+    if msg.schema_name == "foxglove.CompressedImage" and msg.encoding == "protobuf":
+        return bytes(msg.message.data)
+    img = decode_image(msg.topic, msg.schema_name, msg.message)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
+
+
+def replay(path: str | Path, config: Config, out: str | Path | None, options: ReplayOptions = ReplayOptions(),
+           progress=None) -> dict:
+    """Run the pipeline over a recording; returns a JSON-ready summary."""
+    reader = RecordingReader(path)
+    cfg = replay_config(config, reader, options.camera_topic)
+    controller = options.controller or cfg.controller.kind
+    pipeline = Pipeline(cfg, controller)
+    pose = tuple(float(v) for v in cfg.arena.goal) + (0.0,)
+    counts = {"frames": 0, "gaps": 0}
+    statuses: dict[str, int] = {}
+    lat, hs, speeds = [], [], []
+    topics = [options.camera_topic, options.pose_topic]
+    t_wall = time.perf_counter()
+    rec = AnnotatedRecorder(out, cfg, controller, {"source": str(path)}) if out is not None else None
+    try:
+        for msg in reader.messages(topics, options.start, options.end, realtime=options.realtime):
+            if msg.topic == options.pose_topic:
+                pose = pose_to_xyyaw(msg.message)
+                continue
+            cmd = pipeline.step(msg.stamp, _image_payload(msg), pose)
+            counts["frames"] += 1
+            p = pipeline.last_perception
+            counts["gaps"] += int(p is not None and p.gap)
+            statuses[cmd.status] = statuses.get(cmd.status, 0) + 1
+            lat.append(cmd.timings_ms.get("total", 0.0))
+            if np.isfinite(cmd.h):
+                hs.append(cmd.h)
+            speeds.append(float(np.hypot(*cmd.u)))
+            if rec is not None:
+                rec.frame(msg.stamp, msg.data if msg.schema_name == "foxglove.CompressedImage" and msg.encoding == "protobuf"
+                          else None, pose, cmd, pipeline)
+            if progress is not None:
+                progress(msg.stamp)
+    finally:
+        if rec is not None:
+            rec.close()
+    if counts["frames"] == 0:
+        raise RecordingError(f"{path}: no frames on {options.camera_topic!r} in the selected time range")
+    lost = reader.report.lost_bytes if reader.report is not None else 0
+    return {
+        "recording": str(path), "out": None if out is None else str(out), "controller": controller,
+        "frames": counts["frames"], "perception_gaps": counts["gaps"], "statuses": statuses,
+        "min_h": float(min(hs)) if hs else None, "peak_command_mps": float(max(speeds)),
+        "latency_ms_p50": float(np.percentile(lat, 50)), "latency_ms_p99": float(np.percentile(lat, 99)),
+        "wall_s": time.perf_counter() - t_wall, "truncated_bytes_lost": lost,
+    }
