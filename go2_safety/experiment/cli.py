@@ -14,8 +14,11 @@ DEFAULT_RECORDING = "data/recordings/dodgeball_seed0.mcap"
 
 
 def _config(path: str | None) -> Config:
-    return load_config(path) if path else load_config(Path(__file__).resolve().parents[2] / "configs" / "sim.yaml") \
-        if (Path(__file__).resolve().parents[2] / "configs" / "sim.yaml").is_file() else Config()
+    """The config file given, else the repository's configs/sim.yaml, else the built-in defaults."""
+    if path:
+        return load_config(path)
+    default = Path(__file__).resolve().parents[2] / "configs" / "sim.yaml"
+    return load_config(default) if default.is_file() else Config()
 
 
 def _progress(total: int, desc: str):

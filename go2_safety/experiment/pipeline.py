@@ -71,8 +71,8 @@ class PerceptionStage:
 
         self.pipeline = PerceptionPipeline(config, segmenter=segmenter, camera=camera)
 
-    def step(self, stamp: float, image, robot_pose) -> "object":
-        return self.pipeline.step(stamp, image, robot_pose)
+    def step(self, stamp: float, image, robot_pose, received: float | None = None):
+        return self.pipeline.step(stamp, image, robot_pose, received)
 
 
 class SafetyStage:
@@ -133,13 +133,17 @@ class Pipeline:
         self.field_stamp = -np.inf   # its capture stamp [s]
         self.last_perception = None
 
-    def step(self, stamp: float, image, robot_pose, now: float | None = None) -> CommandMsg:
-        """Process one frame captured at ``stamp`` [s]; plan from ``robot_pose`` (x, y, yaw) at ``now``."""
+    def step(self, stamp: float, image, robot_pose, now: float | None = None,
+             received: float | None = None) -> CommandMsg:
+        """Process one frame captured at ``stamp`` [s]; plan from ``robot_pose`` (x, y, yaw) at ``now``.
+
+        ``received`` is the frame's receipt time on the stamp's clock (live sources), for staleness.
+        """
         wall0 = time.perf_counter()
         now = stamp if now is None else now
         timings: dict[str, float] = {}
         try:
-            p = self.perception.pipeline.step(stamp, image, robot_pose)
+            p = self.perception.step(stamp, image, robot_pose, received)
             self.last_perception = p
             timings.update({k: v for k, v in p.timings_ms.items() if k != "total"})
             if p.ok:

@@ -1,0 +1,88 @@
+"""``go2-safety run``: the live experiment with a camera and the robot bridge.
+
+Frames come from ``camera.source`` (OpenCV device / file / RTSP, Zenoh, or an MCAP file),
+the robot pose from the Go2's ``SportModeState_`` over the bridge, and the commands go out
+through :class:`bridge.Go2Link`, which streams ``Move`` at ``bridge.rate_hz`` on its own
+thread and applies the watchdog (stale planner, stale state, lost peer, CAN e-stop).
+Everything is recorded to MCAP. Ctrl-C (SIGINT) and SIGTERM send StopMove before exit.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from go2_safety.config import Config
+from go2_safety.errors import SafetyStop
+from go2_safety.experiment.annotations import AnnotatedRecorder
+from go2_safety.experiment.pipeline import Pipeline
+
+log = logging.getLogger(__name__)
+
+
+def confirm(cfg: Config, controller: str, assume_yes: bool, stream=None) -> bool:
+    """Print what will run; ask 'yes' on the terminal unless ``assume_yes``."""
+    out = sys.stdout
+    b = cfg.bridge
+    print(yaml.safe_dump({"controller": controller, "camera": cfg.camera.model_dump(mode="json"),
+                          "bridge": {"mode": b.mode, "listen": list(b.listen), "connect": list(b.connect),
+                                     "keys": b.key_preset, "rate_hz": b.rate_hz, "stale_s": b.stale_s,
+                                     "vx_limit": list(b.vx_limit), "vy_limit": list(b.vy_limit),
+                                     "estop": b.estop.model_dump(mode="json")},
+                          "controller_settings": cfg.controller.model_dump(mode="json"),
+                          "recording": cfg.recording.model_dump(mode="json")}, sort_keys=False), file=out)
+    if assume_yes:
+        return True
+    stream = stream or sys.stdin
+    if not stream.isatty():
+        print("refusing to move a robot without confirmation: run on a terminal or pass --yes", file=sys.stderr)
+        return False
+    print("Type 'yes' to start the robot: ", end="", flush=True, file=out)
+    return stream.readline().strip().lower() == "yes"
+
+
+def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = False,
+             duration_s: float | None = None) -> int:
+    from bridge import Go2Link
+    from perception.sources import open_source
+
+    controller = controller or cfg.controller.kind
+    if not confirm(cfg, controller, assume_yes):
+        return 1
+    out = Path(cfg.recording.out_dir) / f"run_{time.strftime('%Y%m%d_%H%M%S')}_{controller}.mcap"
+    pipeline = Pipeline(cfg, controller)
+    source = open_source(cfg)
+    t_end = None if duration_s is None else time.monotonic() + duration_s
+    with Go2Link(cfg.bridge) as link:
+        link.install_signal_handlers()
+        link.start()
+        rec = AnnotatedRecorder(out, cfg, controller, {"mode": "live"}) if cfg.recording.enabled else None
+        try:
+            for raw in source:
+                now = link.clock.now()
+                state = link.latest_state()
+                if state is None:
+                    continue  # the watchdog holds the robot still until its state arrives
+                pose = (state.x, state.y, state.yaw)
+                cmd = pipeline.step(raw.stamp, raw.payload, pose, now=now, received=raw.received)
+                link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=now)
+                if rec is not None:
+                    rec.frame(raw.stamp, raw.payload if isinstance(raw.payload, (bytes, bytearray)) else None,
+                              pose, cmd, pipeline)
+                if link.stop_reason is not None and link.stop_reason.kind == "estop":
+                    raise SafetyStop(f"e-stop: {link.stop_reason}")
+                if t_end is not None and time.monotonic() > t_end:
+                    break
+        except KeyboardInterrupt:
+            log.warning("interrupted: stopping the robot")
+        finally:
+            link.stop("run ended")
+            source.close()
+            if rec is not None:
+                rec.close()
+                log.info("recorded %s", out)
+    return 0
