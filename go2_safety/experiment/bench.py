@@ -41,8 +41,7 @@ def bench_pipeline(config: Config, recording: str, controller: str = "mpc-dcbf",
             if time.monotonic() > deadline:
                 raise BridgeError("bench pipeline: the link did not discover the simulated robot in 10 s")
             time.sleep(0.005)
-        sim.advance(1e-3)  # publishes a state so the watchdog sees a fresh robot
-        link.wait_state(1, 5.0)
+        sim.dynamics.t = clock.now()
         for rep in range(repeat):
             pipeline = Pipeline(cfg, controller)
             pose = tuple(float(v) for v in cfg.arena.goal) + (0.0,)
@@ -52,7 +51,12 @@ def bench_pipeline(config: Config, recording: str, controller: str = "mpc-dcbf",
                     pose = pose_to_xyyaw(msg.message)
                     continue
                 t = msg.stamp + t_offset
-                clock.set(t)
+                step = max(t - clock.now(), 1e-6)  # keep the robot state fresh (not timed)
+                seq = link.state_seq + 1
+                clock.advance(step)
+                sim.advance(step)
+                if not link.wait_state(seq, 2.0):
+                    raise BridgeError("bench pipeline: no robot state from the simulated robot within 2 s")
                 target = sim.received
                 w0 = time.perf_counter()
                 cmd = pipeline.step(t, _image_payload(msg), pose)
