@@ -91,15 +91,24 @@ def with_operator_prompts(config: Config, truth) -> Config:
 
 def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, duration_s: float = 4.0,
               mcap_path: str | Path | None = None, fault: FaultHook | None = None,
-              trial_seed: int = 0) -> TrialResult:
-    """Run one closed-loop trial; see the module docstring. Times in the log are since ball release."""
+              trial_seed: int = 0, endpoint: str | None = None, link_endpoint: str | None = None) -> TrialResult:
+    """Run one closed-loop trial; see the module docstring. Times in the log are since ball release.
+
+    Args:
+        duration_s: simulated length [s].
+        mcap_path: write the annotated recording here (None: no recording).
+        fault: called every frame with a :class:`TrialContext` (fault injection in tests).
+        endpoint: where the simulated Go2 listens (default: a free loopback port).
+        link_endpoint: where the bridge connects (default: ``endpoint``; e.g. a proxy).
+    """
     from bridge import Go2Link, Lockstep, ManualClock, SimGo2
 
     fps = config.camera.fps
     dt = 1.0 / fps
     n_frames = int(round(duration_s * fps))
-    ep = loopback_endpoint()
-    bcfg = config.bridge.model_copy(update={"listen": (), "connect": (ep,)})
+    ep = endpoint or loopback_endpoint()
+    link_ep = link_endpoint or ep
+    bcfg = config.bridge.model_copy(update={"listen": (), "connect": (link_ep,)})
     start = (scenario.robot_start[0], scenario.robot_start[1], scenario.robot_yaw)
     L, W = scenario.robot_size[:2]
     clock = ManualClock(0.0)
@@ -112,7 +121,7 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
     recorder = None
     with ExitStack() as stack:
         sim = stack.enter_context(SimGo2(bcfg, endpoint=ep, clock=clock, initial_pose=start))
-        link = stack.enter_context(Go2Link(bcfg, clock=clock, connect=(ep,)))
+        link = stack.enter_context(Go2Link(bcfg, clock=clock, connect=(link_ep,)))
         if mcap_path is not None:
             recorder = stack.enter_context(AnnotatedRecorder(mcap_path, config, controller, {
                 "scenario": scenario.model_dump_json(), "trial_seed": str(trial_seed)}))

@@ -1,0 +1,54 @@
+"""Ground-truth success geometry, against distances worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from go2_safety.experiment.outcome import check_truth, distance_to_footprint, footprint_corners, region_margin
+from go2_safety.experiment.trial_log import TrialLog, aggregate
+
+L, W = 0.74, 0.37
+
+
+def test_corners_of_an_unrotated_body():
+    c = footprint_corners((1.0, 2.0, 0.0), L, W)
+    assert sorted(map(tuple, np.round(c, 6))) == sorted([(1.37, 2.185), (1.37, 1.815), (0.63, 1.815), (0.63, 2.185)])
+
+
+def test_distance_ahead_beside_and_diagonal():
+    pose = (0.0, 0.0, 0.0)
+    assert distance_to_footprint(pose, (1.0, 0.0), L, W) == pytest.approx(1.0 - 0.37)       # ahead of the nose
+    assert distance_to_footprint(pose, (0.0, 1.0), L, W) == pytest.approx(1.0 - 0.185)      # beside the flank
+    assert distance_to_footprint(pose, (0.37 + 0.3, 0.185 + 0.4), L, W) == pytest.approx(0.5)  # 3-4-5 off a corner
+    assert distance_to_footprint(pose, (0.1, 0.1), L, W) == 0.0                             # inside
+
+
+def test_distance_follows_the_yaw():
+    # Rotated by 90 deg the long axis points along +y: a point 1 m ahead in y is 1 - L/2 away.
+    assert distance_to_footprint((0.0, 0.0, math.pi / 2), (0.0, 1.0), L, W) == pytest.approx(1.0 - 0.37)
+
+
+def test_region_margin():
+    region = (0.0, 0.0, 3.5, 3.5)
+    assert region_margin((1.75, 2.75, 0.0), L, W, region) == pytest.approx(3.5 - 2.75 - 0.185)
+    assert region_margin((0.3, 1.0, 0.0), L, W, region) == pytest.approx(0.3 - 0.37)  # nose past the left wall
+
+
+def test_truth_check_and_log_summary():
+    region = (0.0, 0.0, 3.5, 3.5)
+    log = TrialLog("mpc-dcbf", 0)
+    for k, ball_y in enumerate([1.0, 2.0, 2.5]):
+        truth = check_truth(0.1 * k, (1.75, 2.75, 0.0), (1.75, ball_y), 0.11, L, W, region)
+        log.append(t=0.1 * k, robot=(1.75, 2.75, 0.0), ball=(1.75, ball_y), h=0.5 - k * 0.3,
+                   command=(0.0, 0.1 * k), status="solved", solve_ms=0.2, latency_ms=5.0, truth=truth)
+    # Ball at y = 2.5: centre 0.25 m below the robot, body half-width 0.185, radius 0.11 -> overlap.
+    assert log.failure == "collision" and log.failure_t == pytest.approx(0.2)
+    s = log.summary()
+    assert s["success"] is False and s["min_h"] == pytest.approx(-0.1)
+    assert s["min_clearance_m"] == pytest.approx(0.25 - 0.185 - 0.11)
+    assert s["t_first_avoid_s"] == pytest.approx(0.2)  # 0.2 m/s > 0.15 m/s threshold first at k = 2
+    agg = aggregate([s, s | {"success": True, "failure": None}])
+    assert agg["success_rate"] == 0.5 and agg["failures"] == {"collision": 1}
