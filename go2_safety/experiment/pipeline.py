@@ -120,18 +120,59 @@ class PlannerStage:
         return self.planner.step(np.asarray(position, dtype=float), float(now), field, self.goal)
 
 
+class PlanningStage:
+    """PerceptionResult + robot pose -> :class:`CommandMsg`: h(x, t), then the planner, with the
+    safety rules of the module docstring. Runs in-process or as the Zenoh planner node."""
+
+    def __init__(self, config: Config, controller: str | None = None, velocity_source: str = "kf") -> None:
+        self.config = config
+        self.safety = SafetyStage(config, velocity_source)
+        self.planner = PlannerStage(config, controller)
+        self.field = None            # newest SafetyField
+        self.field_stamp = -np.inf   # its capture stamp [s]
+
+    def step(self, p, robot_pose, now: float, timings: dict[str, float] | None = None) -> CommandMsg:
+        """``p``: a PerceptionResult (or its decoded wire form); ``robot_pose`` (x, y, yaw); ``now`` [s]."""
+        wall0 = time.perf_counter()
+        timings = {} if timings is None else timings
+        stamp = float(p.stamp)
+        try:
+            if p.ok:
+                self.field = self.safety.step(p)
+                self.field_stamp = stamp
+                timings["poisson"] = (time.perf_counter() - wall0) * 1e3
+            if self.field is None or now - self.field_stamp > self.config.camera.stale_s:
+                return _zero(stamp, "stale", p.detail or "no fresh safety field", timings)
+            w = time.perf_counter()
+            res = self.planner.step(self.field, np.asarray(robot_pose, dtype=float)[:2], now)
+            timings["planner"] = (time.perf_counter() - w) * 1e3
+        except Exception as err:  # noqa: BLE001 - any stage fault must end in a zero command
+            if isinstance(err, Go2SafetyError):
+                log.error("planning failed on the frame at %.3f s: %s -> zero command", stamp, err)
+            else:
+                log.exception("planning raised on the frame at %.3f s -> zero command", stamp)
+            return _zero(stamp, "error", f"{type(err).__name__}: {err}", timings)
+        u = np.asarray(res.u, dtype=float).reshape(-1)[:2]
+        if res.status == "failed" or not np.all(np.isfinite(u)):
+            return _zero(stamp, "failed", "planner failed", timings, float(res.h_value))
+        plan = np.asarray(res.plan, dtype=float)
+        return CommandMsg(stamp, u, res.status, float(res.h_value), plan[:, :2], float(res.slack), timings)
+
+
 class Pipeline:
-    """The three stages for one frame; see the module docstring for the safety rules."""
+    """Perception then planning for one frame, in one process."""
 
     def __init__(self, config: Config, controller: str | None = None, *, segmenter=None, camera=None,
                  velocity_source: str = "kf") -> None:
         self.config = config
         self.perception = PerceptionStage(config, segmenter, camera)
-        self.safety = SafetyStage(config, velocity_source)
-        self.planner = PlannerStage(config, controller)
-        self.field = None            # newest SafetyField
-        self.field_stamp = -np.inf   # its capture stamp [s]
+        self.planning = PlanningStage(config, controller, velocity_source)
         self.last_perception = None
+
+    @property
+    def field(self):
+        """The newest safety field (None before the first good frame)."""
+        return self.planning.field
 
     def step(self, stamp: float, image, robot_pose, now: float | None = None,
              received: float | None = None) -> CommandMsg:
@@ -144,29 +185,12 @@ class Pipeline:
         timings: dict[str, float] = {}
         try:
             p = self.perception.step(stamp, image, robot_pose, received)
-            self.last_perception = p
-            timings.update({k: v for k, v in p.timings_ms.items() if k != "total"})
-            if p.ok:
-                w = time.perf_counter()
-                self.field = self.safety.step(p)
-                self.field_stamp = stamp
-                timings["poisson"] = (time.perf_counter() - w) * 1e3
-            if self.field is None or now - self.field_stamp > self.config.camera.stale_s:
-                timings["total"] = (time.perf_counter() - wall0) * 1e3
-                return _zero(stamp, "stale", p.detail or "no fresh safety field", timings)
-            w = time.perf_counter()
-            res = self.planner.step(self.field, np.asarray(robot_pose, dtype=float)[:2], now)
-            timings["planner"] = (time.perf_counter() - w) * 1e3
         except Exception as err:  # noqa: BLE001 - any stage fault must end in a zero command
-            if isinstance(err, Go2SafetyError):
-                log.error("pipeline stage failed on the frame at %.3f s: %s -> zero command", stamp, err)
-            else:
-                log.exception("pipeline stage raised on the frame at %.3f s -> zero command", stamp)
+            log.exception("perception raised on the frame at %.3f s -> zero command", stamp)
             timings["total"] = (time.perf_counter() - wall0) * 1e3
             return _zero(stamp, "error", f"{type(err).__name__}: {err}", timings)
+        self.last_perception = p
+        timings.update({k: v for k, v in p.timings_ms.items() if k != "total"})
+        cmd = self.planning.step(p, robot_pose, now, timings)
         timings["total"] = (time.perf_counter() - wall0) * 1e3
-        u = np.asarray(res.u, dtype=float).reshape(-1)[:2]
-        if res.status == "failed" or not np.all(np.isfinite(u)):
-            return _zero(stamp, "failed", "planner failed", timings, float(res.h_value))
-        plan = np.asarray(res.plan, dtype=float)
-        return CommandMsg(stamp, u, res.status, float(res.h_value), plan[:, :2], float(res.slack), timings)
+        return cmd

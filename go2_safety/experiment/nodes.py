@@ -1,0 +1,152 @@
+"""The pipeline split across processes, linked by Zenoh key expressions.
+
+* :class:`PerceptionNode` (e.g. on the camera workstation): frames -> PerceptionResult,
+  published on ``<prefix>/perception`` in the compact wire form below.
+* :class:`PlannerNode` (on the robot's computer): subscribes to it, runs the same
+  :class:`~go2_safety.experiment.pipeline.PlanningStage` as the in-process pipeline, and
+  hands the command to a :class:`bridge.Go2Link`.
+
+Wire form of a perception message (little-endian): ``uint32 n`` then ``n`` bytes of UTF-8
+JSON (stamp, status, centroids, velocities, grid shape, timings), then the static layer and
+each dynamic layer as ``numpy.packbits`` of the (rows, cols) boolean grid, row-major. The
+capture stamp travels with the message, so the planner node measures frame -> command
+latency end to end (on one host's clock; across hosts, synchronise the clocks, e.g. PTP).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import struct
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from go2_safety.config import Config
+from go2_safety.errors import InputError
+from go2_safety.experiment.pipeline import CommandMsg, PerceptionStage, PlanningStage
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PREFIX = "go2_safety"
+
+
+@dataclass(frozen=True)
+class PerceptionMsg:
+    """The part of a PerceptionResult the planner node needs (decoded from the wire)."""
+
+    stamp: float
+    ok: bool
+    gap: bool
+    status: str
+    detail: str
+    static_occupancy: NDArray[np.bool_]
+    dynamic_layers: list[NDArray[np.bool_]]
+    centroids: NDArray[np.float64]
+    velocities_flow: NDArray[np.float64]
+    flow_valid: NDArray[np.bool_]
+    velocities_kf: NDArray[np.float64]
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+def encode_perception(p) -> bytes:
+    """PerceptionResult (or PerceptionMsg) -> bytes (see the module docstring)."""
+    static = np.asarray(p.static_occupancy, dtype=bool)
+    head = {
+        "stamp": float(p.stamp), "ok": bool(p.ok), "gap": bool(p.gap), "status": str(p.status),
+        "detail": str(p.detail), "shape": list(static.shape), "layers": len(p.dynamic_layers),
+        "centroids": np.asarray(p.centroids, float).reshape(-1, 2).tolist(),
+        "velocities_flow": np.asarray(p.velocities_flow, float).reshape(-1, 2).tolist(),
+        "flow_valid": np.asarray(p.flow_valid, bool).reshape(-1).tolist(),
+        "velocities_kf": np.asarray(p.velocities_kf, float).reshape(-1, 2).tolist(),
+        "timings_ms": {k: float(v) for k, v in p.timings_ms.items()},
+    }
+    body = json.dumps(head).encode()
+    grids = [np.packbits(static, axis=None)] + [np.packbits(np.asarray(g, bool), axis=None) for g in p.dynamic_layers]
+    return struct.pack("<I", len(body)) + body + b"".join(g.tobytes() for g in grids)
+
+
+def decode_perception(data: bytes) -> PerceptionMsg:
+    """bytes -> PerceptionMsg; a malformed message raises InputError."""
+    try:
+        (n,) = struct.unpack_from("<I", data, 0)
+        head = json.loads(bytes(data[4:4 + n]))
+        rows, cols = (int(v) for v in head["shape"])
+        size = (rows * cols + 7) // 8
+        off = 4 + n
+        count = 1 + int(head["layers"])
+        if len(data) != off + count * size:
+            raise ValueError(f"expected {off + count * size} bytes, got {len(data)}")
+        buf = np.frombuffer(data, dtype=np.uint8, offset=off)
+        grids = [np.unpackbits(buf[i * size:(i + 1) * size])[: rows * cols].reshape(rows, cols).astype(bool)
+                 for i in range(count)]
+        return PerceptionMsg(
+            stamp=float(head["stamp"]), ok=bool(head["ok"]), gap=bool(head["gap"]), status=str(head["status"]),
+            detail=str(head["detail"]), static_occupancy=grids[0], dynamic_layers=grids[1:],
+            centroids=np.asarray(head["centroids"], float).reshape(-1, 2),
+            velocities_flow=np.asarray(head["velocities_flow"], float).reshape(-1, 2),
+            flow_valid=np.asarray(head["flow_valid"], bool).reshape(-1),
+            velocities_kf=np.asarray(head["velocities_kf"], float).reshape(-1, 2),
+            timings_ms=dict(head["timings_ms"]),
+        )
+    except (struct.error, ValueError, KeyError, TypeError) as err:
+        raise InputError(f"malformed perception message ({len(data)} bytes): {err}") from None
+
+
+class PerceptionNode:
+    """Frames in, perception messages out on ``<prefix>/perception``."""
+
+    def __init__(self, config: Config, session, prefix: str = DEFAULT_PREFIX) -> None:
+        self.stage = PerceptionStage(config)
+        self.key = f"{prefix}/perception"
+        self.pub = session.declare_publisher(self.key)
+
+    def step(self, stamp: float, image, robot_pose, received: float | None = None):
+        p = self.stage.step(stamp, image, robot_pose, received)
+        self.pub.put(encode_perception(p))
+        return p
+
+
+class PlannerNode:
+    """Perception messages in (subscriber thread), commands out to a Go2Link at each :meth:`step`."""
+
+    def __init__(self, config: Config, session, link, controller: str | None = None,
+                 prefix: str = DEFAULT_PREFIX) -> None:
+        self.stage = PlanningStage(config, controller)
+        self.link = link
+        self.malformed = 0
+        self.received = 0
+        self._cond = threading.Condition()
+        self._latest: PerceptionMsg | None = None
+        self._sub = session.declare_subscriber(f"{prefix}/perception", self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        try:
+            msg = decode_perception(sample.payload.to_bytes())
+        except InputError as err:
+            self.malformed += 1
+            log.warning("planner node: %s (ignored)", err)
+            return
+        with self._cond:
+            self._latest = msg
+            self.received += 1
+            self._cond.notify_all()
+
+    def wait_received(self, count: int, timeout: float) -> bool:
+        with self._cond:
+            return self._cond.wait_for(lambda: self.received >= count, timeout)
+
+    def step(self, now: float) -> CommandMsg | None:
+        """Plan on the newest perception message (None when none arrived since the last step)."""
+        with self._cond:
+            msg, self._latest = self._latest, None
+        if msg is None:
+            return None
+        state = self.link.latest_state()
+        if state is None:
+            return None  # the link's watchdog holds the robot still until its state arrives
+        cmd = self.stage.step(msg, (state.x, state.y, state.yaw), now, dict(msg.timings_ms))
+        self.link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=now)
+        return cmd
