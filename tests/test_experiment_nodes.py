@@ -1,0 +1,58 @@
+"""The perception -> planner wire form: exact byte layout and round trip."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from go2_safety.errors import InputError
+from go2_safety.experiment.nodes import PerceptionMsg, decode_perception, encode_perception
+
+
+def _msg(layers: int = 2) -> PerceptionMsg:
+    rng = np.random.default_rng(0)
+    static = rng.random((13, 21)) < 0.3
+    dyn = [rng.random((13, 21)) < 0.1 for _ in range(layers)]
+    return PerceptionMsg(stamp=1.25, ok=True, gap=False, status="ok", detail="", static_occupancy=static,
+                         dynamic_layers=dyn, centroids=rng.random((layers, 2)), velocities_flow=rng.random((layers, 2)),
+                         flow_valid=np.array([True, False][:layers]), velocities_kf=rng.random((layers, 2)),
+                         timings_ms={"decode": 1.5})
+
+
+def test_layout_is_length_json_then_packed_bits():
+    m = _msg()
+    data = encode_perception(m)
+    (n,) = struct.unpack_from("<I", data, 0)
+    head = json.loads(data[4:4 + n])
+    assert head["shape"] == [13, 21] and head["layers"] == 2 and head["stamp"] == 1.25
+    per_grid = (13 * 21 + 7) // 8  # 273 cells -> 35 bytes
+    assert per_grid == 35
+    assert len(data) == 4 + n + 3 * per_grid
+    # The first grid's first byte: cells (0,0)..(0,7) of the static layer, most significant bit first.
+    bits = m.static_occupancy.reshape(-1)[:8]
+    assert data[4 + n] == int("".join("1" if b else "0" for b in bits), 2)
+
+
+def test_round_trip():
+    m = _msg()
+    d = decode_perception(encode_perception(m))
+    assert np.array_equal(d.static_occupancy, m.static_occupancy)
+    assert all(np.array_equal(a, b) for a, b in zip(d.dynamic_layers, m.dynamic_layers))
+    np.testing.assert_allclose(d.velocities_kf, m.velocities_kf)
+    assert d.flow_valid.tolist() == [True, False] and d.timings_ms == {"decode": 1.5}
+
+
+def test_no_obstacle_round_trips():
+    m = _msg(layers=0)
+    d = decode_perception(encode_perception(m))
+    assert d.dynamic_layers == [] and d.velocities_kf.shape == (0, 2)
+
+
+@pytest.mark.parametrize("cut", [0, 3, 10, -1])
+def test_malformed_messages_raise_input_error(cut):
+    data = encode_perception(_msg())
+    with pytest.raises(InputError, match="malformed perception message"):
+        decode_perception(data[:cut] if cut >= 0 else data + b"\x00")
