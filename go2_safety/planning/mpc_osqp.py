@@ -1,0 +1,323 @@
+"""MPC+DCBF by SQP with real-time iteration (RTI) on OSQP.
+
+Each step linearises the dynamics and the DCBF rows of :mod:`go2_safety.planning.problem`
+along the shifted previous plan and solves one QP (``sqp_iters > 1``: more SQP iterations
+with an L1 merit-function line search). The QP's sparsity never changes: the constraint
+matrix is laid out once, and every step writes its numbers straight into the CSC data
+array through a precomputed permutation and calls ``OSQP.update`` + ``solve`` once, warm
+started from the shifted primal and dual solution. OSQP is set up lazily on the first step
+so that its scaling fits the actual h.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import ArrayLike
+
+from go2_safety.errors import InputError
+from go2_safety.planning.constraints import as_list, query
+from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult, stage_costs
+
+_OK = {osqp.SolverStatus.OSQP_SOLVED}
+_MAYBE = {osqp.SolverStatus.OSQP_SOLVED_INACCURATE, osqp.SolverStatus.OSQP_MAX_ITER_REACHED}
+INF = 1e30
+
+
+class _Pattern:
+    """COO entries appended block by block; ``slices`` remember where each block lives."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.vals: list[np.ndarray] = []
+        self.size = 0
+        self.slices: dict[str, slice] = {}
+
+    def add(self, name: str, rows: np.ndarray, cols: np.ndarray, vals: float | np.ndarray = 0.0) -> None:
+        rows, cols = np.ravel(rows), np.ravel(cols)
+        self.rows.append(rows)
+        self.cols.append(cols)
+        self.vals.append(np.broadcast_to(np.asarray(vals, dtype=np.float64), rows.shape).copy())
+        self.slices[name] = slice(self.size, self.size + rows.size)
+        self.size += rows.size
+
+    def csc(self, shape: tuple[int, int]) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+        """The CSC matrix, the natural-order value buffer and perm with csc.data = buf[perm]."""
+        rows, cols = np.concatenate(self.rows), np.concatenate(self.cols)
+        ids = sp.coo_matrix((np.arange(1, self.size + 1, dtype=np.float64), (rows, cols)), shape=shape).tocsc()
+        if ids.nnz != self.size:
+            raise RuntimeError("internal error: duplicate entries in the QP constraint pattern")
+        perm = ids.data.astype(np.int64) - 1
+        return ids, np.concatenate(self.vals), perm
+
+
+class RTIPlanner(Planner):
+    """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
+
+    ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on,
+    ``max_iter`` 400). A step whose QP ends at max_iter or "solved inaccurate" is accepted
+    only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
+    and the command is zero.
+    """
+
+    def __init__(self, spec: MPCSpec, accept_residual: float = 1e-3, **osqp_settings: object) -> None:
+        self.spec = spec
+        self.accept_residual = float(accept_residual)
+        self.settings: dict[str, object] = dict(
+            eps_abs=1e-4, eps_rel=1e-4, max_iter=400, polishing=False, warm_starting=True, verbose=False,
+            check_termination=5, adaptive_rho_interval=25, scaling=10,
+        )
+        self.settings.update(osqp_settings)
+        self._build()
+        self._solver: osqp.OSQP | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ layout
+    def _build(self) -> None:
+        s, mdl = self.spec, self.spec.model
+        N, n, m, d, nh = s.horizon, mdl.n, mdl.m, mdl.d, s.num_h
+        pos = np.asarray(mdl.position_index)
+        self.nx, self.nu, self.ns = (N + 1) * n, N * m, s.n_slack
+        self.nz = self.nx + self.nu + self.ns
+        iu, isl = self.nx, self.nx + self.nu
+        r_dyn = n
+        r_cbf = r_dyn + N * n
+        r_box = r_cbf + self.ns
+        r_sl = r_box + N * m
+        self.nrows = r_sl + self.ns
+        self._rows = dict(dyn=slice(r_dyn, r_cbf), cbf=slice(r_cbf, r_box), box=slice(r_box, r_sl), sl=slice(r_sl, self.nrows))
+
+        pat = _Pattern()
+        ar = np.arange
+        pat.add("x0", ar(n), ar(n), 1.0)
+        i_, a_ = np.meshgrid(ar(N), ar(n), indexing="ij")
+        pat.add("dyn_next", r_dyn + i_ * n + a_, (i_ + 1) * n + a_, 1.0)
+        pat.add("slack", r_cbf + ar(self.ns), isl + ar(self.ns), 1.0)
+        pat.add("box", r_box + ar(N * m), iu + ar(N * m), 1.0)
+        pat.add("slack_pos", r_sl + ar(self.ns), isl + ar(self.ns), 1.0)
+        i_, a_, b_ = np.meshgrid(ar(N), ar(n), ar(n), indexing="ij")
+        pat.add("negA", r_dyn + i_ * n + a_, i_ * n + b_)
+        i_, a_, b_ = np.meshgrid(ar(N), ar(n), ar(m), indexing="ij")
+        pat.add("negB", r_dyn + i_ * n + a_, iu + i_ * m + b_)
+        i_, j_, c_ = np.meshgrid(ar(N), ar(nh), ar(d), indexing="ij")
+        pat.add("g_next", r_cbf + i_ * nh + j_, (i_ + 1) * n + pos[c_])
+        pat.add("g_prev", r_cbf + i_ * nh + j_, i_ * n + pos[c_])
+        if s.terminal_margin is not None:
+            j_, c_ = np.meshgrid(ar(nh), ar(d), indexing="ij")
+            pat.add("g_term", r_cbf + N * nh + j_, N * n + pos[c_])
+        self._A, self._abuf, self._perm = pat.csc((self.nrows, self.nz))
+        self._sl = pat.slices
+        if mdl.linear:
+            self._write_jacobians(*mdl.jacobians(np.zeros((N, n)), np.zeros((N, m))))
+
+        # Cost: 0.5 z'Pz + q'z with P constant (weights), q depending on goal and u_prev.
+        w = np.concatenate([np.tile(s.state_weights(), N), s.state_weights(terminal=True)])
+        diag = np.concatenate([2.0 * w, np.full(self.nu, 2.0 * s.r), np.zeros(self.ns)])
+        P = sp.diags(diag).tolil()
+        if s.r_rate > 0:
+            for i in range(N):
+                for b in range(m):
+                    k = iu + i * m + b
+                    P[k, k] += 2.0 * s.r_rate * (2.0 if i < N - 1 else 1.0)
+                    if i > 0:
+                        P[k - m, k] += -2.0 * s.r_rate
+        self._P = sp.triu(P.tocsc(), format="csc")
+        self._wx = w
+        self._q = np.zeros(self.nz)
+        self._q[isl:] = s.slack_penalty
+        self._l = np.zeros(self.nrows)
+        self._u = np.zeros(self.nrows)
+        self._l[self._rows["cbf"]] = 0.0
+        self._u[self._rows["cbf"]] = INF
+        self._l[self._rows["box"]] = np.tile(s.u_lower, N)
+        self._u[self._rows["box"]] = np.tile(s.u_upper, N)
+        self._l[self._rows["sl"]] = 0.0
+        self._u[self._rows["sl"]] = INF
+
+    def _write_jacobians(self, A: Array, B: Array) -> None:
+        self._abuf[self._sl["negA"]] = -np.asarray(A).reshape(-1)
+        self._abuf[self._sl["negB"]] = -np.asarray(B).reshape(-1)
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the previous plan, duals and applied input (the next step starts cold)."""
+        self._guess: tuple[Array, Array] | None = None
+        self._z: Array | None = None
+        self._y: Array | None = None
+        self._u_prev = np.zeros(self.spec.model.m)
+
+    def set_guess(self, states: ArrayLike, inputs: ArrayLike) -> None:
+        """Seed the next linearisation: states (N+1, n) (row 0 is replaced by x_k), inputs (N, m)."""
+        N, n, m = self.spec.horizon, self.spec.model.n, self.spec.model.m
+        xs = np.asarray(states, dtype=np.float64)
+        us = np.asarray(inputs, dtype=np.float64)
+        if xs.shape != (N + 1, n) or us.shape != (N, m):
+            raise InputError(f"guess must be states ({N + 1}, {n}) and inputs ({N}, {m}); got {xs.shape}, {us.shape}")
+        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+            raise InputError("guess contains NaN or inf")
+        self._guess = (xs.copy(), us.copy())
+        self._z = None
+        self._y = None
+
+    # ------------------------------------------------------------------ step
+    def step(self, x: ArrayLike, t: float, h, goal: ArrayLike) -> PlanResult:
+        """One control step at state x (n,), time t [s], safety function(s) h, goal (d,) [m]."""
+        t0 = time.perf_counter()
+        s, mdl = self.spec, self.spec.model
+        xk = mdl.check_state(x)
+        hs = as_list(h, s.num_h)
+        xg = s.goal_state(goal)
+        times = s.times(float(t))
+        N = s.horizon
+        if self._guess is None:
+            xbar, ubar = np.repeat(xk[None], N + 1, axis=0), np.zeros((N, mdl.m))
+        else:
+            xbar, ubar = self._guess
+            xbar = xbar.copy()
+        xbar[0] = xk
+
+        self._q[: self.nx] = -2.0 * self._wx * np.tile(xg, N + 1)
+        self._q[self.nx : self.nx + mdl.m] = -2.0 * s.r_rate * self._u_prev
+        iters = 0
+        h_now = 0.0
+        for it in range(s.sqp_iters):
+            hv, G = self._linearise(xbar, ubar, xk, hs, times)
+            if it == 0:
+                h_now = float(hv[0].min())
+            z, info = self._solve()
+            iters += int(info.iter)
+            if z is None:
+                return self._fail(xk, h_now, t0, iters, info)
+            xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
+            if s.sqp_iters > 1:
+                xs, us, step_norm = self._line_search(xbar, ubar, xs, us, hs, times, xg)
+                xbar, ubar = xs, us
+                if step_norm < 1e-7:
+                    break
+        slack = max(0.0, float(z[self.nx + self.nu :].max())) if self.ns else 0.0
+        status = "slack" if slack > s.slack_tol else "solved"
+        u = np.clip(us[0], s.u_lower, s.u_upper)
+        self._u_prev = u
+        self._shift(xs, us)
+        return PlanResult(
+            u=u, status=status, plan=xs, h_value=h_now, slack=slack,
+            solve_time_s=time.perf_counter() - t0, iterations=iters, inputs=us,
+        )
+
+    def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> tuple[Array, Array]:
+        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh), grad."""
+        s, mdl = self.spec, self.spec.model
+        N, n, nh, alpha = s.horizon, mdl.n, s.num_h, s.alpha
+        pbar = mdl.position(xbar)
+        hv = np.empty((N + 1, nh))
+        G = np.empty((N + 1, nh, mdl.d))
+        for j, f in enumerate(hs):
+            hv[:, j], G[:, j, :] = query(f, pbar, times)
+        gp = np.einsum("ijc,ic->ij", G, pbar)
+        buf = self._abuf
+        buf[self._sl["g_next"]] = G[1:].reshape(-1)
+        buf[self._sl["g_prev"]] = (-alpha * G[:-1]).reshape(-1)
+        rows = self._rows
+        lcbf = self._l[rows["cbf"]]  # a view: written in place
+        lcbf[: N * nh] = (-hv[1:] + gp[1:] + alpha * (hv[:-1] - gp[:-1])).reshape(-1)
+        if s.terminal_margin is not None:
+            buf[self._sl["g_term"]] = G[N].reshape(-1)
+            lcbf[N * nh :] = s.terminal_margin - hv[N] + gp[N]
+        c = np.zeros((N, n))
+        if not mdl.linear:
+            A, B = mdl.jacobians(xbar[:-1], ubar)
+            self._write_jacobians(A, B)
+            c = mdl.step(xbar[:-1], ubar) - np.einsum("kab,kb->ka", A, xbar[:-1]) - np.einsum("kab,kb->ka", B, ubar)
+        self._l[:n] = self._u[:n] = xk
+        self._l[rows["dyn"]] = self._u[rows["dyn"]] = c.reshape(-1)
+        if self._z is None:
+            z = np.concatenate([xbar.reshape(-1), ubar.reshape(-1), np.zeros(self.ns)])
+        else:
+            z = self._z
+            z[:n] = xk
+        self._z = z
+        return hv, G
+
+    def _solve(self):
+        Ax = self._abuf[self._perm]
+        if self._solver is None:
+            self._A.data = Ax.copy()
+            self._solver = osqp.OSQP()
+            self._solver.setup(self._P, self._q, self._A, self._l, self._u, **self.settings)
+        else:
+            self._solver.update(q=self._q, l=self._l, u=self._u, Ax=Ax)
+        self._solver.warm_start(x=self._z, y=self._y if self._y is not None else np.zeros(self.nrows))
+        res = self._solver.solve(raise_error=False)
+        st = res.info.status_val
+        if st in _OK or (st in _MAYBE and res.info.prim_res <= self.accept_residual):
+            z = np.array(res.x)
+            if np.all(np.isfinite(z)):
+                self._z, self._y = z.copy(), np.array(res.y)
+                return z, res.info
+        return None, res.info
+
+    def _fail(self, xk: Array, h_now: float, t0: float, iters: int, info) -> PlanResult:
+        mdl, N = self.spec.model, self.spec.horizon
+        plan = np.empty((N + 1, mdl.n))
+        plan[0] = xk
+        zero = np.zeros(mdl.m)
+        for i in range(N):
+            plan[i + 1] = mdl.step(plan[i], zero)
+        self.reset()
+        return PlanResult(
+            u=zero, status="failed", plan=plan, h_value=h_now, slack=float("nan"),
+            solve_time_s=time.perf_counter() - t0, iterations=iters, message=f"OSQP: {info.status}",
+        )
+
+    def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array) -> float:
+        s, mdl = self.spec, self.spec.model
+        cost = float(stage_costs(s, xs, us, xg[list(mdl.position_index)], self._u_prev).sum())
+        cost += float((xs[-1] - xg) ** 2 @ s.state_weights(terminal=True))
+        defect = np.abs(xs[1:] - mdl.step(xs[:-1], us)).sum()
+        p = mdl.position(xs)
+        viol = 0.0
+        for f in hs:
+            hv, _ = query(f, p, times, gradient=False)
+            viol += np.maximum(0.0, s.alpha * hv[:-1] - hv[1:]).sum()
+            if s.terminal_margin is not None:
+                viol += max(0.0, s.terminal_margin - hv[-1])
+        return cost + s.slack_penalty * (defect + viol)
+
+    def _line_search(self, xbar, ubar, xs, us, hs, times, xg):
+        """Backtracking on the L1 merit from (xbar, ubar) toward the QP solution (xs, us)."""
+        dx, du = xs - xbar, us - ubar
+        phi0 = self._merit(xbar, ubar, hs, times, xg)
+        step = 1.0
+        for _ in range(8):
+            cx, cu = xbar + step * dx, ubar + step * du
+            if self._merit(cx, cu, hs, times, xg) <= phi0:
+                break
+            step *= 0.5
+        norm = step * float(np.sqrt(np.sum(dx**2) + np.sum(du**2)))
+        return cx, cu, norm
+
+    def _shift(self, xs: Array, us: Array) -> None:
+        """Next linearisation point and warm start: the plan moved one step forward."""
+        s, mdl = self.spec, self.spec.model
+        N, n, m, nh = s.horizon, mdl.n, mdl.m, s.num_h
+        xn = np.vstack([xs[1:], mdl.step(xs[-1:], us[-1:])])
+        un = np.vstack([us[1:], us[-1:]])
+        self._guess = (xn, un)
+        z = self._z
+        z[: self.nx] = xn.reshape(-1)
+        z[self.nx : self.nx + self.nu] = un.reshape(-1)
+        sl = z[self.nx + self.nu :]
+        sl[: (N - 1) * nh] = sl[nh : N * nh].copy()
+        y = self._y
+        for key, width in (("dyn", n), ("box", m)):
+            blk = y[self._rows[key]]
+            blk[:-width] = blk[width:].copy()
+            y[self._rows[key]] = blk
+        for key in ("cbf", "sl"):
+            blk = y[self._rows[key]]
+            blk[: (N - 1) * nh] = blk[nh : N * nh].copy()
+            y[self._rows[key]] = blk
