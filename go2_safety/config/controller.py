@@ -20,9 +20,19 @@ class ControllerConfig(Section):
     q_pos: PositiveFloat = Field(10.0, description="stage weight on position error [1/m^2]")
     r_vel: PositiveFloat = Field(1.0, description="stage weight on velocity [s^2/m^2]")
     q_terminal: PositiveFloat = Field(50.0, description="terminal weight on position error [1/m^2]")
+    q_vel: float = Field(0.0, ge=0.0, description="stage weight on the non-position states (velocity) [s^2/m^2]")
+    r_rate: float = Field(0.0, ge=0.0, description="weight on input changes (soft input-rate limit; 0 = off) [s^2/m^2]")
     kp: PositiveFloat = Field(2.0, description="proportional gain of the DCBF-OP nominal controller [1/s]")
+    kd: PositiveFloat = Field(2.0, description="derivative gain of the PD nominal (double integrator) [1/s]")
+    nominal: Literal["p", "pd"] = Field("p", description="DCBF-OP nominal controller: proportional or PD")
     sqp_iters: int = Field(1, ge=1, le=50, description="SQP iterations per step (1 = real-time iteration)")
-    slack_penalty: PositiveFloat = Field(1e4, description="exact-penalty weight on DCBF slack [-]")
+    slack_penalty: PositiveFloat = Field(1e3, description="exact-penalty weight on DCBF slack [1/m]")
+    slack_tol: PositiveFloat = Field(1e-4, description="slack above this reports status 'slack' [m]")
+    terminal_margin: float | None = Field(
+        None, ge=0.0, description="mpc only: terminal set h(xi_N) >= margin (None = no terminal set) [m]"
+    )
+    osqp_eps: PositiveFloat = Field(1e-4, description="OSQP absolute and relative tolerance [-]")
+    osqp_max_iter: int = Field(400, ge=10, description="OSQP iteration cap; beyond it the step may fail -> stop [-]")
     backend: Literal["osqp", "ipopt"] = Field("osqp", description="QP/NLP backend")
 
     @model_validator(mode="after")

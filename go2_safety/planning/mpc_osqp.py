@@ -61,12 +61,17 @@ class RTIPlanner(Planner):
     ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on,
     ``max_iter`` 400). A step whose QP ends at max_iter or "solved inaccurate" is accepted
     only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
-    and the command is zero.
+    and the command is zero. The first step after ``reset``/``set_guess`` (no shifted plan
+    yet) runs up to ``cold_iters`` SQP iterations to converge the initial plan; later steps
+    run ``spec.sqp_iters`` (1 = RTI).
     """
 
-    def __init__(self, spec: MPCSpec, accept_residual: float = 1e-3, **osqp_settings: object) -> None:
+    def __init__(
+        self, spec: MPCSpec, accept_residual: float = 1e-3, cold_iters: int = 10, **osqp_settings: object
+    ) -> None:
         self.spec = spec
         self.accept_residual = float(accept_residual)
+        self.cold_iters = max(int(cold_iters), spec.sqp_iters)
         self.settings: dict[str, object] = dict(
             eps_abs=1e-4, eps_rel=1e-4, max_iter=400, polishing=False, warm_starting=True, verbose=False,
             check_termination=5, adaptive_rho_interval=25, scaling=10,
@@ -146,6 +151,7 @@ class RTIPlanner(Planner):
     def reset(self) -> None:
         """Forget the previous plan, duals and applied input (the next step starts cold)."""
         self._guess: tuple[Array, Array] | None = None
+        self._warm = False
         self._z: Array | None = None
         self._y: Array | None = None
         self._u_prev = np.zeros(self.spec.model.m)
@@ -160,6 +166,7 @@ class RTIPlanner(Planner):
         if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
             raise InputError("guess contains NaN or inf")
         self._guess = (xs.copy(), us.copy())
+        self._warm = False
         self._z = None
         self._y = None
 
@@ -184,7 +191,8 @@ class RTIPlanner(Planner):
         self._q[self.nx : self.nx + mdl.m] = -2.0 * s.r_rate * self._u_prev
         iters = 0
         h_now = 0.0
-        for it in range(s.sqp_iters):
+        n_sqp = s.sqp_iters if self._warm else self.cold_iters
+        for it in range(n_sqp):
             hv, G = self._linearise(xbar, ubar, xk, hs, times)
             if it == 0:
                 h_now = float(hv[0].min())
@@ -193,7 +201,7 @@ class RTIPlanner(Planner):
             if z is None:
                 return self._fail(xk, h_now, t0, iters, info)
             xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
-            if s.sqp_iters > 1:
+            if n_sqp > 1:
                 xs, us, step_norm = self._line_search(xbar, ubar, xs, us, hs, times, xg)
                 xbar, ubar = xs, us
                 if step_norm < 1e-7:
@@ -202,6 +210,7 @@ class RTIPlanner(Planner):
         status = "slack" if slack > s.slack_tol else "solved"
         u = np.clip(us[0], s.u_lower, s.u_upper)
         self._u_prev = u
+        self._warm = True
         self._shift(xs, us)
         return PlanResult(
             u=u, status=status, plan=xs, h_value=h_now, slack=slack,

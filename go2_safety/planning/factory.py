@@ -1,0 +1,40 @@
+"""``make_planner``: a configured control law from ``ControllerConfig``."""
+
+from __future__ import annotations
+
+from go2_safety.config.controller import ControllerConfig
+from go2_safety.errors import InputError
+from go2_safety.planning.dcbf_filter import DCBFFilter, PDNominal, ProportionalNominal
+from go2_safety.planning.dynamics import Dynamics, SingleIntegrator
+from go2_safety.planning.mpc_ipopt import IpoptPlanner
+from go2_safety.planning.mpc_osqp import RTIPlanner
+from go2_safety.planning.problem import MPCSpec, Planner
+
+
+def spec_from_config(cfg: ControllerConfig, model: Dynamics | None = None, num_h: int = 1) -> MPCSpec:
+    """The FTOCP+DCBF of ``cfg`` on ``model`` (default: 2-D single integrator at cfg.dt).
+
+    kind 'mpc' forces alpha = 0 (state constraint) and uses cfg.terminal_margin; the input
+    box is |u_j| <= cfg.v_max for every input.
+    """
+    if model is None:
+        model = SingleIntegrator(cfg.dt, dim=2)
+    if abs(model.dt - cfg.dt) > 1e-12:
+        raise InputError(f"model dt {model.dt} s differs from controller.dt {cfg.dt} s; build the model with cfg.dt")
+    return MPCSpec(
+        model=model, horizon=cfg.horizon, alpha=0.0 if cfg.kind == "mpc" else cfg.alpha,
+        u_lower=-cfg.v_max, u_upper=cfg.v_max, q_pos=cfg.q_pos, q_other=cfg.q_vel, r=cfg.r_vel,
+        q_terminal=cfg.q_terminal, r_rate=cfg.r_rate, slack_penalty=cfg.slack_penalty, slack_tol=cfg.slack_tol,
+        terminal_margin=cfg.terminal_margin if cfg.kind == "mpc" else None, num_h=num_h, sqp_iters=cfg.sqp_iters,
+    )
+
+
+def make_planner(cfg: ControllerConfig, model: Dynamics | None = None, num_h: int = 1) -> Planner:
+    """MPC+DCBF ('mpc-dcbf'), state-constrained MPC ('mpc') or the DCBF-OP filter ('dcbf-op')."""
+    spec = spec_from_config(cfg, model, num_h)
+    if cfg.kind == "dcbf-op":
+        nominal = PDNominal(cfg.kp, cfg.kd) if cfg.nominal == "pd" else ProportionalNominal(cfg.kp)
+        return DCBFFilter(spec, nominal)
+    if cfg.backend == "ipopt":
+        return IpoptPlanner(spec)
+    return RTIPlanner(spec, eps_abs=cfg.osqp_eps, eps_rel=cfg.osqp_eps, max_iter=cfg.osqp_max_iter)
