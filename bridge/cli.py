@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import socket
 import time
 
@@ -23,9 +24,14 @@ def _bridge_config(args: argparse.Namespace) -> BridgeConfig:
     return cfg
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _sim_go2(args: argparse.Namespace) -> int:
     from bridge.sim import SimGo2
 
+    signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM closes the session cleanly too
     cfg = _bridge_config(args)
     connect = tuple(args.connect or ())
     endpoint = args.listen if args.listen else (None if connect else "tcp/127.0.0.1:7447")
@@ -64,7 +70,7 @@ def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
     ``tick`` (which encodes and publishes) to the robot's decoded receipt [ms].
     """
     from bridge.link import Go2Link
-    from bridge.lockstep import _wait
+    from bridge.clock import wait_for
     from bridge.sim import SimGo2
 
     ep = f"tcp/127.0.0.1:{_free_port()}"
@@ -73,7 +79,7 @@ def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
     with SimGo2(cfg, endpoint=ep) as sim, Go2Link(cfg) as link:
         sim.add_listener(lambda req, t: received.setdefault(req.header.identity.id, time.perf_counter_ns()))
         sim.start()
-        if not _wait(lambda: link.peer_connected and link.latest_state() is not None, 10.0):
+        if not wait_for(lambda: link.peer_connected and link.latest_state() is not None, 10.0):
             raise RuntimeError("bench bridge: the link did not connect to the simulated robot")
         sent: dict[int, int] = {}
         period = 1.0 / rate_hz
@@ -86,7 +92,7 @@ def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
                 sent[req.header.identity.id] = t0
             t_next += period
             time.sleep(max(0.0, t_next - time.monotonic()))
-        _wait(lambda: all(i in received for i in sent), 2.0)
+        wait_for(lambda: all(i in received for i in sent), 2.0)
         lat = np.array([(received[i] - t0) * 1e-6 for i, t0 in sent.items() if i in received])
         result = {
             "p50_ms": round(float(np.percentile(lat, 50)), 4) if lat.size else None,
@@ -113,6 +119,48 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+ROBOT_COMMANDS = ("stop-move", "damp", "balance-stand", "stand-up", "stand-down", "recovery-stand")
+
+
+def _robot_cmd(args: argparse.Namespace) -> int:
+    """Send one sport request and wait for its Response_ (e.g. RecoveryStand after an e-stop Damp)."""
+    from bridge.clock import wait_for
+    from bridge.codec import WireError, decode_response, encode
+    from bridge.requests import RequestFactory
+    from bridge.transport import command_publisher, open_session, resolve_keys, session_config
+    from go2_safety.errors import BridgeError
+
+    cfg = _bridge_config(args)
+    keys = resolve_keys(cfg)
+    request = getattr(RequestFactory(), args.name.replace("-", "_"))()
+    ident = request.header.identity.id
+    codes: list[int] = []
+
+    def on_response(sample) -> None:
+        try:
+            resp = decode_response(sample.payload.to_bytes())
+        except WireError as err:
+            log.warning("ignored malformed response: %s", err)
+            return
+        if resp.header.identity.id == ident:
+            codes.append(resp.header.status.code)
+
+    with open_session(session_config(cfg)) as session:
+        session.declare_subscriber(keys.response, on_response)
+        pub = command_publisher(session, keys.request)
+        if not wait_for(lambda: pub.matching_status.matching, args.timeout):
+            raise BridgeError(
+                f"no robot subscribes to {keys.request!r} within {args.timeout} s; is zenoh-bridge-dds "
+                f"(or go2-safety sim-go2) running and reachable at {', '.join(cfg.connect or cfg.listen)}?"
+            )
+        pub.put(encode(request))
+        if not wait_for(lambda: bool(codes), args.timeout):
+            print(f"{args.name}: sent (id {ident}), no response within {args.timeout} s")
+            return 1
+    print(f"{args.name}: response code {codes[0]}" + ("" if codes[0] == 0 else " (error)"))
+    return 0 if codes[0] == 0 else 1
+
+
 def register(reg) -> None:
     p = reg.command(
         "sim-go2", "run a simulated Go2 on Zenoh (zenoh-bridge-dds keys, 516-byte SportModeState_)", _sim_go2
@@ -123,6 +171,10 @@ def register(reg) -> None:
     p.add_argument("--config", metavar="FILE", help="YAML config (bridge section: keys, sim dynamics)")
     p.add_argument("--insecure", action="store_true", help="allow a plain listener on all interfaces")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    r = reg.command("robot-cmd", "send one sport request (stop-move, damp, recovery-stand, ...)", _robot_cmd)
+    r.add_argument("name", choices=ROBOT_COMMANDS, help="the request to send")
+    r.add_argument("--config", metavar="FILE", help="YAML config (bridge section: endpoints, keys)")
+    r.add_argument("--timeout", type=float, default=5.0, help="wait for the robot and its response [s]")
     b = reg.bench("bridge", "Move publish -> simulated-robot receive latency over loopback Zenoh", _bench)
     b.add_argument("--duration", type=float, default=10.0, help="seconds to stream [s]")
     b.add_argument("--rate", type=float, default=100.0, help="Move rate [Hz]")

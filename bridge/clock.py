@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Protocol
+
+
+def wait_for(cond: Callable[[], bool], timeout: float, poll: float = 0.002) -> bool:
+    """Poll ``cond()`` until it is true or ``timeout`` [s] of real time passes; returns its last value."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll)
+    return True
 
 
 class Clock(Protocol):

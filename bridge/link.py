@@ -97,7 +97,11 @@ class Go2Link:
             raise BridgeError(f"Go2Link: cannot declare its Zenoh entities: {err}") from None
         self.estop: CanEStop | None = None
         if config.estop.enabled:
-            self.estop = CanEStop(config.estop, self.clock, on_trip=self._on_estop_trip).start()
+            try:
+                self.estop = CanEStop(config.estop, self.clock, on_trip=self._on_estop_trip).start()
+            except BridgeError:
+                self.session.close()
+                raise
 
     # -- inputs -----------------------------------------------------------------------------
     def submit(self, vx_world: float, vy_world: float, stamp: float | None = None, vyaw: float = 0.0) -> bool:

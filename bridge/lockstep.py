@@ -11,9 +11,8 @@ Nothing depends on wall-clock timing, so runs are reproducible; a missed deadlin
 
 from __future__ import annotations
 
-import time
 
-from bridge.clock import ManualClock
+from bridge.clock import ManualClock, wait_for
 from bridge.dynamics import SimTruth
 from bridge.link import Go2Link
 from bridge.sim import SimGo2
@@ -29,7 +28,7 @@ class Lockstep:
 
     def wait_connected(self) -> None:
         """Wait until the link sees the robot's subscriber (call once before stepping)."""
-        ok = _wait(lambda: self.link.peer_connected, self.timeout)
+        ok = wait_for(lambda: self.link.peer_connected, self.timeout)
         if not ok:
             raise BridgeError(f"Lockstep: the link did not discover the simulated robot within {self.timeout} s")
 
@@ -45,11 +44,3 @@ class Lockstep:
             raise BridgeError(f"Lockstep: the link did not receive the robot state within {self.timeout} s")
         return truth
 
-
-def _wait(cond, timeout: float, poll: float = 0.005) -> bool:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(poll)
-    return True

@@ -36,6 +36,14 @@ bridge:
   connect: ["tcp/127.0.0.1:7447"]   # loopback: the simulated Go2 listens here
   rate_hz: 100.0              # Move stream rate [Hz]
   stale_s: 0.2                # stop when the planner is silent this long [s]
+  state_stale_s: 0.2          # stop when the robot state is this old [s]
+  key_preset: zenoh-bridge-dds  # rt/api/sport/request, rt/sportmodestate (ros2dds: no rt/ prefix)
+  sim:                        # the simulated Go2 (go2-safety sim-go2, experiments)
+    lag_s: 0.15               # first-order velocity tracking time constant [s]
+    latency_s: 0.02           # request -> actuation delay [s]
+    accel_limit: 3.0          # linear acceleration bound [m/s^2]
+    hold_s: 1.0               # the Go2 keeps the last Move this long [s]
+    rate_hz: 200.0            # SportModeState_ rate [Hz]
 
 recording:
   enabled: true

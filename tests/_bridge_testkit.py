@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
+
+from bridge.clock import wait_for as wait_until  # noqa: F401  (re-exported for the tests)
 
 
 def free_port() -> int:
@@ -15,17 +16,6 @@ def free_port() -> int:
 
 def loopback() -> str:
     return f"tcp/127.0.0.1:{free_port()}"
-
-
-def wait_until(cond, timeout: float = 10.0, poll: float = 0.002) -> bool:
-    """Poll cond() until true or the deadline passes; returns the last value."""
-    deadline = time.monotonic() + timeout
-    while True:
-        if cond():
-            return True
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(poll)
 
 
 class TcpProxy:

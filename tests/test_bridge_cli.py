@@ -43,3 +43,31 @@ def test_bench_function_reports_percentiles():
     assert result["received"] == result["sent"] > 0
     assert 0.0 < result["p50_ms"] <= result["p99_ms"]
     json.dumps(result)
+
+
+def test_robot_cmd_sends_recovery_stand_and_reads_the_response(tmp_path, capsys):
+    from bridge import SimGo2
+    from go2_safety.cli import main
+
+    ep = loopback()
+    cfg_file = tmp_path / "robot.yaml"
+    cfg_file.write_text(f"bridge:\n  connect: [\"{ep}\"]\n")
+    with SimGo2(BridgeConfig(connect=(ep,)), endpoint=ep) as sim:
+        assert main(["robot-cmd", "damp", "--config", str(cfg_file)]) == 0
+        assert wait_until(lambda: sim.received >= 1, 10.0)
+        sim.advance(0.1)
+        assert sim.truth().damped
+        assert main(["robot-cmd", "recovery-stand", "--config", str(cfg_file)]) == 0
+        sim.advance(0.1)
+        assert not sim.truth().damped
+    assert "recovery-stand: response code 0" in capsys.readouterr().out
+
+
+def test_robot_cmd_without_a_robot_is_a_clear_error(tmp_path):
+    cfg_file = tmp_path / "robot.yaml"
+    cfg_file.write_text(f"bridge:\n  connect: [\"{loopback()}\"]\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "go2_safety", "robot-cmd", "stop-move", "--config", str(cfg_file), "--timeout", "0.5"],
+        capture_output=True, text=True, cwd=ROOT, timeout=120,
+    )
+    assert proc.returncode == 2 and "no robot subscribes" in proc.stderr
