@@ -109,8 +109,60 @@ def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
     return result
 
 
+def bench_estop(presses: int = 20) -> dict:
+    """CAN e-stop press (python-can ``virtual`` bus) -> Damp received by a real-time SimGo2 [ms]."""
+    import can
+
+    from bridge.clock import wait_for
+    from bridge.link import Go2Link
+    from bridge.requests import Api
+    from bridge.sim import SimGo2
+    from go2_safety.config.bridge import EStopConfig
+
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    est = EStopConfig(enabled=True, interface="virtual", channel=f"bench-estop-{_free_port()}", action="damp")
+    cfg = BridgeConfig(connect=(ep,), estop=est, stale_s=1e6)
+    frame = lambda pressed: can.Message(  # noqa: E731
+        arbitration_id=est.arbitration_id, data=[int(pressed)] + [0] * 7, is_extended_id=False)
+    damps: list[int] = []
+    lat = []
+    with can.Bus(interface="virtual", channel=est.channel) as dev:
+        task = dev.send_periodic(frame(False), est.period_s)
+        try:
+            with SimGo2(cfg, endpoint=ep) as sim, Go2Link(cfg) as link:
+                sim.add_listener(lambda req, t: req.header.identity.api_id == Api.DAMP and damps.append(time.perf_counter_ns()))
+                sim.start()
+                link.submit(0.2, 0.0)
+                link.start()
+                if not wait_for(lambda: link.stop_reason is None, 10.0):
+                    raise RuntimeError(f"bench bridge: the link did not start streaming ({link.stop_reason})")
+                for _ in range(presses):
+                    n = len(damps)
+                    task.stop()
+                    t0 = time.perf_counter_ns()
+                    dev.send(frame(True))
+                    task = dev.send_periodic(frame(True), est.period_s)
+                    if wait_for(lambda: len(damps) > n, 2.0):
+                        lat.append((damps[n] - t0) * 1e-6)
+                    task.stop()
+                    task = dev.send_periodic(frame(False), est.period_s)
+                    wait_for(lambda: not link.estop.pressed, 2.0)
+                    link.reset_estop()
+        finally:
+            task.stop()
+    return {
+        "estop_damp_p50_ms": round(float(np.percentile(lat, 50)), 4) if lat else None,
+        "estop_damp_max_ms": round(float(max(lat)), 4) if lat else None,
+        "estop_presses": presses,
+        "estop_damps_received": len(lat),
+        "estop_target_ms": 50.0,
+    }
+
+
 def _bench(args: argparse.Namespace) -> int:
     result = bench_latency(args.duration, args.rate)
+    if args.estop_presses > 0:
+        result.update(bench_estop(args.estop_presses))
     if args.json:
         print(json.dumps(result))
     else:
@@ -178,3 +230,4 @@ def register(reg) -> None:
     b = reg.bench("bridge", "Move publish -> simulated-robot receive latency over loopback Zenoh", _bench)
     b.add_argument("--duration", type=float, default=10.0, help="seconds to stream [s]")
     b.add_argument("--rate", type=float, default=100.0, help="Move rate [Hz]")
+    b.add_argument("--estop-presses", type=int, default=20, help="CAN e-stop presses to time (0: skip)")

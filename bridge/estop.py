@@ -5,7 +5,7 @@ The device sends ``arbitration_id`` every ``period_s``; bit ``pressed_bit`` of b
 ``timeout_s`` (also before the first one), latches the e-stop until :meth:`reset`, which
 an operator calls and which refuses while the button is pressed or the heartbeat is gone.
 ``on_trip(reason)`` runs on the CAN thread the moment a pressed frame arrives, so the link
-can send Damp at once instead of at its next tick.
+can send Damp at once instead of at its next tick; ``trips`` counts latches.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ class CanEStop:
         self._thread: threading.Thread | None = None
         self.bus: can.BusABC | None = None
         self.frames = 0
+        self.trips = 0  # latches so far: a new latch is a new stop even if the last one just ended
 
     def start(self) -> "CanEStop":
         try:
@@ -74,13 +75,20 @@ class CanEStop:
         if pressed:
             self._latch("e-stop pressed" if len(data) > self.cfg.pressed_byte else "e-stop frame too short")
 
-    def _latch(self, reason: str) -> None:
+    @property
+    def pressed(self) -> bool:
+        """Whether the last heartbeat frame had the pressed bit set."""
+        with self._lock:
+            return self._pressed
+
+    def _latch(self, reason: str, notify: bool = True) -> None:
         with self._lock:
             if self._latched is not None:
                 return
             self._latched = reason
+            self.trips += 1
         log.error("E-STOP latched: %s", reason)
-        if self.on_trip is not None:
+        if notify and self.on_trip is not None:
             self.on_trip(reason)
 
     def check(self, now: float) -> str | None:
@@ -89,7 +97,8 @@ class CanEStop:
             since = self._last_beat if self._last_beat is not None else self._started
             latched = self._latched
         if latched is None and now - since > self.cfg.timeout_s:
-            self._latch(f"e-stop heartbeat lost (none for {now - since:.3f} s > timeout_s = {self.cfg.timeout_s} s)")
+            msg = f"e-stop heartbeat lost (none for {now - since:.3f} s > timeout_s = {self.cfg.timeout_s} s)"
+            self._latch(msg, notify=False)  # the caller (the link's tick) acts on the return value
         with self._lock:
             return self._latched
 

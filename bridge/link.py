@@ -28,10 +28,11 @@ import logging
 import math
 import signal
 import threading
+from collections import deque
 
 import zenoh
 
-from bridge.clock import Clock, MonotonicClock
+from bridge.clock import Clock, ManualClock, MonotonicClock
 from bridge.codec import RobotState, WireError, decode_response, decode_state, encode
 from bridge.estop import CanEStop
 from bridge.idl import Request_
@@ -68,18 +69,19 @@ class Go2Link:
         self.streamer = CommandStreamer(config)
         self.watchdog = Watchdog(config)
         self.requests = RequestFactory()
-        self.faults: list[tuple[float, StopReason]] = []  # (time, reason) at each new kind of stop
+        self.faults: deque[tuple[float, StopReason]] = deque(maxlen=1000)  # (time, reason) per new kind of stop
         self.sent = 0
         self.malformed_states = 0
         self.response_errors = 0
         self.state_seq = 0
         self._lock = threading.RLock()
-        self._cond = threading.Condition(threading.Lock())
+        self._cond = threading.Condition(threading.RLock())  # re-entrant: a signal handler may tick
         self._state: RobotState | None = None
         self._state_rx: float | None = None
         self._peer = False
         self._peer_ever = False
         self._reason: StopReason | None = StopReason("startup", "startup")
+        self._reason_key: tuple[str, int] | None = ("startup", 0)  # a new key = a new stop
         self._last_stop_sent = -math.inf
         self._operator_reason: str | None = None
         self._stream_stop = threading.Event()
@@ -193,16 +195,17 @@ class Go2Link:
                 if self._reason is not None:
                     log.info("streaming resumes (was stopped: %s)", self._reason)
                     self.streamer.reset_output(now)
-                    self._reason = None
+                    self._reason, self._reason_key = None, None
                 vx, vy, vyaw = self.streamer.body_command(now, state.yaw)
                 self._put(self.requests.move(vx, vy, vyaw), sent)
                 return sent
             damp = reason.kind == "estop" and self.config.estop.action == "damp"
-            if self._reason is None or reason.kind != self._reason.kind:
+            key = (reason.kind, self.estop.trips if reason.kind == "estop" else 0)
+            if key != self._reason_key:
                 log.warning("STOP (%s): %s", "Damp" if damp else "Move(0,0,0) + StopMove", reason)
                 self.faults.append((now, reason))
                 self._last_stop_sent = -math.inf
-            self._reason = reason
+            self._reason, self._reason_key = reason, key
             if not damp:
                 self._put(self.requests.move(0.0, 0.0, 0.0), sent)
             if now - self._last_stop_sent >= self.config.stop_resend_s:
@@ -229,7 +232,9 @@ class Go2Link:
             self.estop.reset()
 
     def start(self) -> "Go2Link":
-        """Stream on a background thread at ``bridge.rate_hz`` (real-time use)."""
+        """Stream on a background thread at ``bridge.rate_hz`` (real-time clocks only)."""
+        if isinstance(self.clock, ManualClock):
+            raise BridgeError("Go2Link.start needs a real-time clock; with a ManualClock call tick(now) per step")
         if self._thread is None:
             self._stream_stop.clear()
             self._thread = threading.Thread(target=self._run, name="go2-link", daemon=True)

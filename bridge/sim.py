@@ -9,7 +9,8 @@ Two ways to drive it, sharing all code:
   at which they arrive, so a closed loop over real loopback Zenoh is deterministic when the
   caller waits (:meth:`wait_received`) for each request before advancing.
 
-Requests that are not valid CDR are counted in ``malformed`` and ignored. Requests that
+Requests that are not valid CDR (or Moves without valid JSON) are counted in ``malformed``
+and ignored. Requests that
 expect a reply (everything but Move) get a Response_ with code 0 on the response key.
 """
 
@@ -22,12 +23,13 @@ import time
 import zenoh
 
 from bridge.clock import Clock, MonotonicClock
-from bridge.codec import WireError, decode_request, encode
+from bridge.codec import decode_request, encode
 from bridge.dynamics import Go2Dynamics, SimTruth
 from bridge.idl import Request_, Response_, ResponseHeader_, ResponseStatus_
+from bridge.requests import Api, parse_move
 from bridge.transport import command_publisher, open_session, resolve_keys, session_config, state_publisher
 from go2_safety.config.bridge import BridgeConfig
-from go2_safety.errors import BridgeError
+from go2_safety.errors import BridgeError, InputError
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +88,9 @@ class SimGo2:
     def _on_request(self, sample: zenoh.Sample) -> None:
         try:
             request = decode_request(sample.payload.to_bytes())
-        except WireError as err:
+            if request.header.identity.api_id == Api.MOVE:
+                parse_move(request)
+        except InputError as err:  # WireError or a Move whose JSON is not {"x", "y", "z"}
             with self._cond:
                 self.malformed += 1
             log.debug("simulated Go2 ignores a malformed request: %s", err)
@@ -94,11 +98,15 @@ class SimGo2:
         with self._cond:
             t = self.clock.now() if self._realtime else self.dynamics.t
             self.dynamics.receive(request, t)
-            self.received += 1
             self.last_request = request
-            self._cond.notify_all()
         for fn in self._listeners:
-            fn(request, t)
+            try:
+                fn(request, t)
+            except Exception:  # a listener must not take the robot down
+                log.exception("simulated Go2: request listener failed")
+        with self._cond:
+            self.received += 1
+            self._cond.notify_all()
         if not request.header.policy.noreply:
             header = ResponseHeader_(identity=request.header.identity, status=ResponseStatus_(code=0))
             self._response_pub.put(encode(Response_(header=header, data="", binary=[])))

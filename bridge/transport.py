@@ -27,7 +27,7 @@ KEY_PRESETS: dict[str, tuple[str, str, str]] = {
     "zenoh-bridge-dds": ("rt/api/sport/request", "rt/api/sport/response", "rt/sportmodestate"),
     "zenoh-bridge-ros2dds": ("api/sport/request", "api/sport/response", "sportmodestate"),
 }
-_ALL_INTERFACES = ("0.0.0.0", "[::]", "::")
+_ALL_INTERFACES = ("0.0.0.0", "[::]", "::", "")
 
 
 @dataclass(frozen=True)

@@ -168,9 +168,12 @@ def test_malformed_requests_are_counted_by_the_simulated_robot(stack):
     with zenoh.open(session_config(loop.link.config)) as s:  # a third peer
         pub = s.declare_publisher(loop.link.keys.request)
         assert wait_until(lambda: pub.matching_status.matching, 10.0)
-        for payload in (b"", b"\x00\x01\x00\x00\x01", b"garbage!" * 10):
+        bad_move = loop.link.requests.move(0.1, 0.0, 0.0)
+        bad_move.parameter = '{"x": "fast"}'
+        for payload in (b"", b"\x00\x01\x00\x00\x01", b"garbage!" * 10, encode(bad_move)):
             pub.put(payload)
-        assert wait_until(lambda: loop.sim.malformed == 3, 10.0)
+        assert wait_until(lambda: loop.sim.malformed == 4, 10.0)
+        assert loop.sim.received == before
         pub.put(encode(loop.link.requests.move(0.1, 0.0, 0.0)))
         assert loop.sim.wait_received(before + 1, 10.0)
 
@@ -266,8 +269,21 @@ def test_can_estop_press_makes_damp_arrive_within_50ms_and_latches(stack):
     released = can.Message(arbitration_id=cfg.estop.arbitration_id, data=[0] * 8, is_extended_id=False)
     task = dev.send_periodic(released, cfg.estop.period_s)
     stack.callback(task.stop)
-    assert wait_until(lambda: not link.estop._pressed, 10.0)
+    assert wait_until(lambda: not link.estop.pressed, 10.0)
     assert link.stop_reason.kind == "estop"
+    link.reset_estop()
+    # pressed again right after the reset (before the link's next tick): Damp again at once
+    n_damp = sum(1 for it in rec.snapshot() if it[2] == Api.DAMP)
+    task.stop()
+    t_press = time.monotonic()
+    dev.send(pressed)
+    assert wait_until(lambda: sum(1 for it in rec.snapshot() if it[2] == Api.DAMP) > n_damp, 10.0)
+    again = [it for it in rec.snapshot() if it[2] == Api.DAMP][n_damp]
+    assert again[1] - t_press <= 0.050
+    dev.send(released)
+    task = dev.send_periodic(released, cfg.estop.period_s)
+    stack.callback(task.stop)
+    assert wait_until(lambda: not link.estop.pressed, 10.0)
     link.reset_estop()
     link.submit(0.3, 0.0, link.clock.now())
     assert wait_until(lambda: link.stop_reason is None, 10.0)
@@ -281,3 +297,48 @@ def test_can_heartbeat_loss_damps(stack):
     assert "heartbeat lost" in link.stop_reason.message
     with pytest.raises(BridgeError, match="heartbeat"):
         link.reset_estop()
+
+
+def _closed_loop_trace(stack, cfg: BridgeConfig, steps: int = 90):
+    loop, rec, _ = lockstep_pair(stack, cfg, pose=(0.5, 0.5, 0.3))
+    out = []
+    for k in range(steps):
+        s = loop.link.latest_state()
+        # a simple world-frame P controller toward (1.0, 0.8), as a planner would command
+        loop.link.submit(1.5 * (1.0 - s.x), 1.5 * (0.8 - s.y), loop.clock.now())
+        out.append(loop.step(DT))
+    return out
+
+
+def test_lockstep_closed_loop_is_deterministic(stack):
+    cfg = BridgeConfig()
+    with contextlib.ExitStack() as a:
+        first = _closed_loop_trace(a, cfg)
+    with contextlib.ExitStack() as b:
+        second = _closed_loop_trace(b, cfg)
+    assert [tr.t - first[0].t for tr in first] == [tr.t - second[0].t for tr in second]
+    assert [(tr.x, tr.y, tr.yaw, tr.vx, tr.vy) for tr in first] == [(tr.x, tr.y, tr.yaw, tr.vx, tr.vy) for tr in second]
+    assert math.hypot(first[-1].x - 1.0, first[-1].y - 0.8) < 0.1  # and it does converge
+
+
+@pytest.mark.parametrize("preset, scope, mode", [("zenoh-bridge-ros2dds", "go2a", "peer"), ("zenoh-bridge-dds", "", "client")])
+def test_presets_scope_and_client_mode_over_the_wire(stack, preset, scope, mode):
+    cfg = BridgeConfig(key_preset=preset, scope=scope, mode=mode)
+    loop, rec, _ = lockstep_pair(stack, cfg)
+    loop.link.submit(0.2, 0.0, loop.clock.now())
+    loop.step(DT)
+    assert rec.snapshot()[-1][3] is not None and loop.link.stop_reason is None
+
+
+def test_state_without_path_point_on_the_wire(stack):
+    from bridge.idl import SportModeStateNoPath_
+    loop, rec, _ = lockstep_pair(stack, BridgeConfig())
+    msg = SportModeStateNoPath_()
+    msg.position = [3.0, 1.0, 0.0]
+    payload = encode(msg)
+    assert len(payload) == 236
+    seq = loop.link.state_seq
+    loop.sim.session.put(loop.link.keys.state, payload)
+    assert loop.link.wait_state(seq + 1, 10.0)
+    assert (loop.link.latest_state().x, loop.link.latest_state().y) == (3.0, 1.0)
+    assert loop.link.malformed_states == 0
