@@ -1,0 +1,83 @@
+"""Velocity: Farnebäck flow on consecutive mask grids and the constant-velocity Kalman filter.
+
+References are analytic: a disk translated at a known velocity, rasterised by supersampling.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _perception_synth import soft_disk_grid
+from perception.grid import FloorGrid
+from perception.velocity import ConstantVelocityKF, FlowVelocity, flow_displacement
+
+GRID = FloorGrid((0.0, 0.0), 0.03, (120, 120))
+DT = 1.0 / 60.0
+R_BALL = 0.11
+
+
+def _u8(m):
+    return np.round(m * 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("speed", [1.0, 3.0, 6.0])
+@pytest.mark.parametrize("heading", [0.0, 2.0, -2.6])
+def test_flow_velocity_within_10_percent_after_5_frames(speed, heading):
+    v = speed * np.array([np.cos(heading), np.sin(heading)])
+    p0 = np.array([1.7, 1.9])
+    est = FlowVelocity(GRID.resolution, tau_s=0.05)
+    for k in range(6):  # frame 0 .. 5: five flow measurements
+        out = est.update(k * DT, _u8(soft_disk_grid(p0 + v * k * DT, R_BALL, GRID)))
+    err = np.linalg.norm(out - v) / speed
+    assert err <= 0.10, (out, v, err)
+
+
+def test_flow_on_one_pair_matches_the_shift_in_cells():
+    a = soft_disk_grid((1.0, 1.0), R_BALL, GRID)
+    b = soft_disk_grid((1.06, 0.97), R_BALL, GRID)  # +2 cols, +1 row (y down)
+    d = flow_displacement(_u8(a), _u8(b))
+    np.testing.assert_allclose(d, [2.0, 1.0], atol=0.1)
+
+
+def test_flow_of_an_empty_mask_is_none():
+    z = np.zeros(GRID.shape, np.uint8)
+    assert flow_displacement(z, z) is None
+    assert flow_displacement(z, _u8(soft_disk_grid((1.0, 1.0), R_BALL, GRID))) is None
+
+
+def test_lowpass_follows_the_first_order_law():
+    """A constant step in measured speed decays with a = dt / (tau + dt) per frame."""
+    est = FlowVelocity(GRID.resolution, tau_s=0.05)
+    p = np.array([1.0, 1.8])
+    xs = [p.copy()]
+    for k in range(1, 8):
+        step = 0.03 if k <= 3 else 0.06  # 1.8 m/s then 3.6 m/s along x
+        p = p + [step, 0.0]
+        xs.append(p.copy())
+    vs = [est.update(k * DT, _u8(soft_disk_grid(x, R_BALL, GRID))) for k, x in enumerate(xs)]
+    a = DT / (0.05 + DT)
+    v3 = vs[3][0]
+    expected = v3 + (1 - (1 - a) ** 4) * (3.6 - v3)
+    assert abs(vs[7][0] - expected) < 0.1
+
+
+@pytest.mark.parametrize("speed", [1.0, 6.0])
+def test_kalman_velocity_within_10_percent_after_5_frames(speed):
+    rng = np.random.default_rng(3)
+    v = speed * np.array([0.6, -0.8])
+    kf = ConstantVelocityKF(accel_std=3.0, pos_std=0.003)
+    for k in range(5):  # centroid noise 1 mm (1 sigma)
+        kf.update(k * DT, np.array([2.0, 2.5]) + v * k * DT + rng.normal(0, 0.001, 2))
+    assert np.linalg.norm(kf.velocity - v) / speed <= 0.10, kf.velocity
+    np.testing.assert_allclose(kf.predict(5 * DT), np.array([2.0, 2.5]) + v * 5 * DT, atol=0.02)
+
+
+def test_kalman_settles_on_a_constant_velocity_track():
+    kf = ConstantVelocityKF(accel_std=1.0, pos_std=0.005)
+    rng = np.random.default_rng(0)
+    v = np.array([-2.0, 0.5])
+    for k in range(60):
+        kf.update(k * DT, v * k * DT + rng.normal(0, 0.005, 2))
+    np.testing.assert_allclose(kf.velocity, v, atol=0.1)
+    np.testing.assert_allclose(kf.position, v * 59 * DT, atol=0.01)
