@@ -1,0 +1,133 @@
+"""Zenoh image subscriber.
+
+Each sample's payload is a ``foxglove.CompressedImage`` protobuf (the recordings' schema;
+stamp from its ``timestamp``) or bare JPEG/PNG bytes (stamp: an 8-byte little-endian
+float64 attachment [s] if present, else the receipt time). Receipt times are wall-clock
+Unix seconds, so stale detection assumes the publisher's clock is synchronised (NTP/PTP).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import struct
+import time
+from collections.abc import Iterator
+
+import zenoh
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+from go2_safety.config import Config
+from go2_safety.errors import BridgeError
+from perception.frames import RawFrame
+
+_IMAGE_MAGIC = (b"\xff\xd8", b"\x89PNG")
+
+
+def encode_compressed_image(stamp: float, data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> bytes:
+    """A serialised ``foxglove.CompressedImage`` (stamp [s], encoded image bytes)."""
+    msg = CompressedImage(frame_id=frame_id, data=data, format=fmt)
+    sec = int(stamp // 1)
+    msg.timestamp.seconds = sec
+    msg.timestamp.nanos = int(round((stamp - sec) * 1e9))
+    return msg.SerializeToString()
+
+
+def decode_sample(payload: bytes, attachment: bytes | None, received: float) -> RawFrame:
+    """RawFrame from one Zenoh sample's bytes (see the module docstring)."""
+    if payload[:2] == _IMAGE_MAGIC[0] or payload[:4] == _IMAGE_MAGIC[1]:
+        stamp = struct.unpack("<d", attachment)[0] if attachment and len(attachment) == 8 else received
+        return RawFrame(stamp, payload, received)
+    msg = CompressedImage()
+    try:
+        msg.ParseFromString(payload)
+    except Exception:  # protobuf raises its own DecodeError; any failure = undecodable
+        return RawFrame(received, b"", received)
+    stamp = msg.timestamp.seconds + msg.timestamp.nanos * 1e-9 if msg.HasField("timestamp") else received
+    return RawFrame(stamp, msg.data, received)
+
+
+def zenoh_config(mode: str, listen: tuple[str, ...] = (), connect: tuple[str, ...] = ()) -> zenoh.Config:
+    """A session config with scouting off and explicit endpoints (as the bridge uses)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return conf
+
+
+class ZenohSource:
+    """Frames published on a Zenoh key expression.
+
+    Args:
+        key: key expression to subscribe to.
+        session: an open session (not closed by :meth:`close`), or None to open one from
+            ``config`` (closed by :meth:`close`).
+        config: session config used when ``session`` is None.
+        timeout_s: a wait this long without a sample yields an empty payload (a reported
+            gap) and keeps waiting; the iteration ends only on :meth:`close`.
+        queue_size: samples buffered before the oldest are dropped (reported as dropped
+            frames by the monitor's stamp check).
+    """
+
+    def __init__(self, key: str, session: zenoh.Session | None = None, config: zenoh.Config | None = None,
+                 timeout_s: float = 0.5, queue_size: int = 4) -> None:
+        if not key:
+            raise BridgeError("camera.uri must name the Zenoh key expression of the image stream")
+        self._own = session is None
+        try:
+            self._session = zenoh.open(config or zenoh_config("peer")) if session is None else session
+        except zenoh.ZError as err:
+            raise BridgeError(f"cannot open a Zenoh session for the camera: {err}") from None
+        self._q: queue.Queue[RawFrame] = queue.Queue(maxsize=queue_size)
+        self.timeout_s = timeout_s
+        self._closed = False
+        self._sub = self._session.declare_subscriber(key, self._on_sample)
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> "ZenohSource":
+        b = cfg.bridge
+        return cls(cfg.camera.uri, config=zenoh_config(b.mode, b.listen, b.connect), timeout_s=2.0 / cfg.camera.fps + cfg.camera.stale_s)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        att = sample.attachment
+        raw = decode_sample(sample.payload.to_bytes(), att.to_bytes() if att is not None else None, time.time())
+        while True:
+            try:
+                self._q.put_nowait(raw)
+                return
+            except queue.Full:
+                try:
+                    self._q.get_nowait()  # keep the newest frames
+                except queue.Empty:
+                    pass
+
+    def get(self, timeout_s: float | None = None) -> RawFrame | None:
+        """The next frame, or None after ``timeout_s`` (default: the source's timeout)."""
+        try:
+            return self._q.get(timeout=self.timeout_s if timeout_s is None else timeout_s)
+        except queue.Empty:
+            return None
+
+    def __iter__(self) -> Iterator[RawFrame]:
+        while not self._closed:
+            raw = self.get()
+            if raw is None:
+                if self._closed:
+                    return
+                now = time.time()
+                yield RawFrame(now, b"", now)
+                continue
+            yield raw
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._sub.undeclare()
+        if self._own:
+            self._session.close()
