@@ -135,25 +135,32 @@ class CameraModel:
 
     @classmethod
     def from_config(cls, cam: CameraConfig) -> "CameraModel":
-        """Build from ``camera``: its homography, else a fit to its floor_points.
+        """Build from ``camera``: its homography, else a fit to its floor_points, else (for
+        ``source: sim`` only) the exact homography of the simulated camera.
 
-        The camera centre comes from the homography when intrinsics are given, else from
+        The camera centre comes from the homography when intrinsics are known, else from
         ``mount_xy`` / ``mount_height``.
         """
+        intrinsics = cam.intrinsics
         if cam.homography is not None:
             h = np.asarray(cam.homography, dtype=np.float64)
         elif cam.floor_points:
             px = np.array([p.pixel for p in cam.floor_points], dtype=np.float64)
             fl = np.array([p.floor for p in cam.floor_points], dtype=np.float64)
-            model = cls(np.eye(3), cam.intrinsics, cam.distortion)
+            model = cls(np.eye(3), intrinsics, cam.distortion)
             h = fit_homography(model.undistort(px), fl).homography
+        elif cam.source == "sim":
+            from go2_safety.scene.camera import OverheadCamera, default_intrinsics
+
+            h = OverheadCamera.from_config(cam).pixel_to_plane_homography(0.0)
+            intrinsics = intrinsics or default_intrinsics(cam.width, cam.height)
         else:
             raise ConfigError(
                 "camera: neither homography nor floor_points is set; run `go2-safety calibrate IMAGE "
                 "--points ...` (or --aruco ...) and use the config it writes"
             )
-        centre = None if cam.intrinsics is not None else (*cam.mount_xy, cam.mount_height)
-        return cls(h, cam.intrinsics, cam.distortion, centre)
+        centre = None if intrinsics is not None else (*cam.mount_xy, cam.mount_height)
+        return cls(h, intrinsics, cam.distortion, centre)
 
     # -- distortion -----------------------------------------------------------------
     def undistort(self, pixels: ArrayLike) -> NDArray[np.float64]:

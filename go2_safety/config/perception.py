@@ -4,18 +4,45 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
-from go2_safety.config._base import PositiveFloat, Section, Vec2
+from go2_safety.config._base import NonNegFloat, PositiveFloat, Section, Vec2
 
 
 class PerceptionConfig(Section):
     segmenter: Literal["prompt", "background", "cnn"] = Field("prompt", description="segmentation method")
-    positive_prompts: tuple[Vec2, ...] = Field((), description="pixels on the obstacle (u, v) [px]")
-    negative_prompts: tuple[Vec2, ...] = Field((), description="pixels off the obstacle (u, v) [px]")
+    decode_scale: Literal[1, 2, 4] = Field(
+        2, description="working resolution = camera size / this; JPEGs are decoded directly at it [-]"
+    )
+    positive_prompts: tuple[Vec2, ...] = Field((), description="pixels on the obstacle (u, v) [px, full resolution]")
+    negative_prompts: tuple[Vec2, ...] = Field((), description="pixels off the obstacle (u, v) [px, full resolution]")
+    prompt_radius_px: PositiveFloat = Field(6.0, description="disk around each prompt the colours are learned from [px]")
     prompt_image: str = Field("", description="image the prompts were clicked on (empty: first frame)")
-    background_image: str = Field("", description="empty-arena image for background subtraction")
+    background_image: str = Field("", description="empty-arena image for background subtraction (empty: first frame)")
+    background_threshold: int = Field(40, ge=1, le=255, description="background difference that is an obstacle [grey levels]")
     cnn_weights: str = Field("data/models/segnet.pt", description="weights of the CNN segmenter")
-    min_area_px: int = Field(30, ge=1, description="smallest blob kept as an obstacle [px^2]")
-    flow_lowpass_s: PositiveFloat = Field(0.05, description="velocity low-pass time constant [s]")
+    refine_edges: bool = Field(
+        True, description="sub-pixel blob edges by unmixing obstacle and floor colour (off: the binary detection)"
+    )
+    min_area_px: int = Field(30, ge=1, description="smallest blob kept as an obstacle [px^2, full resolution]")
     max_obstacles: int = Field(4, ge=1, le=32, description="dynamic layers tracked at most [-]")
+    obstacle_height: NonNegFloat = Field(
+        0.11, description="height of the plane obstacle silhouettes are mapped to: the ball's centre [m]"
+    )
+    static_polygons: tuple[tuple[Vec2, ...], ...] = Field(
+        (), description="static obstacles besides the walls, floor polygons of (x, y) vertices (e.g. the ramp) [m]"
+    )
+    robot_height: PositiveFloat = Field(0.40, description="robot top height, for masking the robot out [m]")
+    robot_mask_margin: float = Field(1.15, ge=1.0, le=3.0, description="robot mask = footprint L x W times this [-]")
+    track_gate_m: PositiveFloat = Field(0.5, description="largest centroid jump matched to the same obstacle [m]")
+    track_max_missed: int = Field(6, ge=0, description="frames an unseen obstacle is kept (predicted) [-]")
+    flow_lowpass_s: PositiveFloat = Field(0.05, description="flow velocity low-pass time constant [s]")
+    kf_accel_std: PositiveFloat = Field(3.0, description="Kalman filter process noise: acceleration std [m/s^2]")
+    kf_pos_std: PositiveFloat = Field(0.003, description="Kalman filter centroid measurement std [m]")
+
+    @model_validator(mode="after")
+    def _check(self) -> "PerceptionConfig":
+        for k, poly in enumerate(self.static_polygons):
+            if len(poly) < 3:
+                raise ValueError(f"static_polygons[{k}] needs at least 3 (x, y) vertices")
+        return self

@@ -1,8 +1,9 @@
 """Segmentation: BGR frame -> obstacle score map, behind one interface.
 
 A :class:`Segmenter` maps a BGR uint8 (h, w, 3) working-resolution image to a uint8 (h, w)
-score and says how to cut it (``threshold``, optional per-blob ``relative_threshold``);
-:func:`perception.segmentation.blobs.extract_blobs` does the rest the same way for all.
+score and says where to cut it; :mod:`perception.segmentation.blobs` does the rest the
+same way for all: morphology, connected components, then sub-pixel edges by unmixing
+obstacle and floor colour (a motion-blurred or anti-aliased edge pixel is a mixture).
 Chosen by ``perception.segmenter``: ``prompt`` (colour histogram from operator clicks),
 ``background`` (difference to the empty arena) or ``cnn`` (small torch network).
 """
@@ -16,8 +17,12 @@ from numpy.typing import NDArray
 
 
 class Segmenter(Protocol):
+    """``threshold``: detection cut on the score. ``background``: BGR (h, w, 3) image of the
+    empty floor used to refine blob edges, or None (then the floor colour around each blob
+    is used)."""
+
     threshold: int
-    relative_threshold: float | None
+    background: NDArray[np.uint8] | None
 
     def score(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """uint8 (h, w) obstacle evidence of a BGR uint8 (h, w, 3) image."""

@@ -1,8 +1,8 @@
 """Background subtraction against the empty arena.
 
-Score = the largest per-channel absolute difference to the background image, which is
-linear in how much of a pixel an obstacle covers; blobs are detected at ``threshold``
-and each is re-cut at half its own contrast (a motion-blurred edge at half coverage).
+Score = the largest per-channel absolute difference to the background image; blobs are
+detected at ``threshold``. The background image is also the floor colour behind each
+pixel when the blob edges are refined (``background`` attribute).
 
 The background comes from ``perception.background_image`` or, if that is empty, from the
 first frame; pixels hidden by the robot in that frame are filled in from later frames as
@@ -22,8 +22,6 @@ class BackgroundSegmenter:
             None to take the first frame.
         threshold: detection threshold on the difference [grey levels].
     """
-
-    relative_threshold = 0.5
 
     def __init__(self, background: NDArray[np.uint8] | None = None, threshold: int = 40) -> None:
         self.threshold = int(threshold)

@@ -49,7 +49,7 @@ class PromptSegmenter:
     """
 
     threshold = 128
-    relative_threshold = None
+    background = None
 
     def __init__(self, image: NDArray[np.uint8], positive: ArrayLike, negative: ArrayLike = (),
                  radius: float = 3.0, prior: float = 0.5) -> None:

@@ -1,0 +1,50 @@
+"""Obstacle tracks: blob-to-track association, one Kalman filter and one flow estimator each."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linear_sum_assignment
+
+from perception.velocity import ConstantVelocityKF, FlowVelocity
+
+
+@dataclass
+class Track:
+    """One tracked obstacle.
+
+    Attributes:
+        id: stable identifier [-].
+        kf: centroid Kalman filter (world frame).
+        flow: flow-velocity estimator on the soft grid.
+        soft: uint8 (rows, cols) latest soft mask grid.
+        centroid: latest measured floor centroid (2,) [m].
+        stamp: time of the latest measurement [s].
+        missed: frames since the latest measurement [-].
+    """
+
+    id: int
+    kf: ConstantVelocityKF
+    flow: FlowVelocity
+    soft: NDArray[np.uint8]
+    centroid: NDArray[np.float64]
+    stamp: float
+    missed: int = 0
+    hits: int = field(default=1)
+
+
+def associate(predicted: NDArray[np.float64], measured: NDArray[np.float64], gate: float) -> list[tuple[int, int]]:
+    """Pairs (track index, blob index) minimising total distance, each within ``gate`` [m].
+
+    Args:
+        predicted: (T, 2) predicted track positions [m].
+        measured: (B, 2) blob centroids [m].
+    """
+    if len(predicted) == 0 or len(measured) == 0:
+        return []
+    cost = np.linalg.norm(predicted[:, None, :] - measured[None, :, :], axis=2)
+    big = 1e6
+    rows, cols = linear_sum_assignment(np.where(cost <= gate, cost, big))
+    return [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] <= gate]
