@@ -51,16 +51,21 @@ class FlowVelocity:
     """Per-obstacle flow velocity [m/s], first-order low-pass filtered.
 
     The filter starts at the first measurement (no ramp-up from zero) and then follows
-    v <- v + a (v_meas - v), a = dt / (tau + dt).
+    v <- v + a (v_meas - v), a = dt / (tau + dt). A measurement further than
+    ``max(jump_mps, jump_rel * |v|)`` from v (a bounce, a kick) restarts it there, so the
+    estimate does not lag a sudden change by several time constants.
 
     Args:
         resolution: grid cell edge [m/cell].
         tau_s: low-pass time constant [s].
+        jump_mps: absolute restart threshold [m/s].
+        jump_rel: restart threshold relative to the current speed [-].
     """
 
-    def __init__(self, resolution: float, tau_s: float) -> None:
+    def __init__(self, resolution: float, tau_s: float, jump_mps: float = 0.5, jump_rel: float = 0.3) -> None:
         self.resolution = float(resolution)
         self.tau_s = float(tau_s)
+        self.jump_mps, self.jump_rel = float(jump_mps), float(jump_rel)
         self._prev: NDArray[np.uint8] | None = None
         self._prev_t: float | None = None
         self.velocity: NDArray[np.float64] | None = None
@@ -76,7 +81,8 @@ class FlowVelocity:
             return self.velocity
         dt = t - prev_t
         meas = np.array([d[0], -d[1]]) * self.resolution / dt  # rows grow downwards = -y
-        if self.velocity is None:
+        v = self.velocity
+        if v is None or np.linalg.norm(meas - v) > max(self.jump_mps, self.jump_rel * float(np.linalg.norm(v))):
             self.velocity = meas
         else:
             a = dt / (self.tau_s + dt)
@@ -91,7 +97,12 @@ class ConstantVelocityKF:
     over each step (per axis Q = accel_std^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]);
     measurement noise ``pos_std`` [m] on x and y.
     The first measurement sets the position; the velocity starts at 0 with ``vel0_std``.
+    A measurement whose normalised innovation squared exceeds ``gate`` (chi-square, 2 dof;
+    16 is exceeded with probability 3e-4 under the model) means the constant-velocity model
+    broke (a bounce): the filter restarts from the last two measurements.
     """
+
+    gate = 16.0
 
     def __init__(self, accel_std: float = 3.0, pos_std: float = 0.003, vel0_std: float = 8.0) -> None:
         if accel_std <= 0 or pos_std <= 0 or vel0_std <= 0:
@@ -102,6 +113,7 @@ class ConstantVelocityKF:
         self.x: NDArray[np.float64] | None = None
         self.P: NDArray[np.float64] | None = None
         self.t: float | None = None
+        self._last_z: NDArray[np.float64] | None = None
 
     @property
     def position(self) -> NDArray[np.float64]:
@@ -129,6 +141,7 @@ class ConstantVelocityKF:
     def update(self, t: float, xy: NDArray[np.float64]) -> None:
         """Fuse a centroid measurement (2,) [m] taken at time ``t`` [s]."""
         z = np.asarray(xy, dtype=np.float64).reshape(2)
+        last_z, self._last_z = self._last_z, z
         if self.x is None or self.P is None or self.t is None:
             self.x = np.r_[z, 0.0, 0.0]
             self.P = np.diag([self.r, self.r, self.vel0_var, self.vel0_var])
@@ -137,10 +150,19 @@ class ConstantVelocityKF:
         dt = t - self.t
         if dt > 0:
             f, q = self._transition(dt)
-            self.x = f @ self.x
-            self.P = f @ self.P @ f.T + q
+            x, p = f @ self.x, f @ self.P @ f.T + q
+        else:
+            x, p = self.x, self.P
+        innov = z - x[:2]
+        s = p[:2, :2] + self.r * np.eye(2)
+        s_inv = np.linalg.inv(s)
+        if dt > 0 and last_z is not None and float(innov @ s_inv @ innov) > self.gate:
+            v = (z - last_z) / dt
+            self.x = np.r_[z, v]
+            self.P = np.diag([self.r, self.r, 2 * self.r / dt**2, 2 * self.r / dt**2])
             self.t = t
-        s = self.P[:2, :2] + self.r * np.eye(2)
-        k = self.P[:, :2] @ np.linalg.inv(s)
-        self.x = self.x + k @ (z - self.x[:2])
-        self.P = (np.eye(4) - k @ np.eye(2, 4)) @ self.P
+            return
+        k = p[:, :2] @ s_inv
+        self.x = x + k @ innov
+        self.P = (np.eye(4) - k @ np.eye(2, 4)) @ p
+        self.t = max(self.t, t)

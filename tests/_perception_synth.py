@@ -89,3 +89,35 @@ def soft_disk_grid(centre_xy, radius, grid, supersample=8):
     ys = oy + (rows - np.arange(rows)[:, None] - sub[None, :]).ravel() * res  # row 0 = top
     inside = ((xs[None, :] - centre_xy[0]) ** 2 + (ys[:, None] - centre_xy[1]) ** 2) <= radius**2
     return inside.reshape(rows, n, cols, n).mean(axis=(1, 3)).astype(np.float32)
+
+
+def scene_config(segmenter="prompt", speed=3.0, robot_pose=(0.7, 2.9, 0.3), heading=None, scale=2, **perception):
+    """(Config, ScenarioConfig, OverheadCamera, SceneRenderer, World) of a dodgeball run.
+
+    The robot stands off the ball's path (so the ball is never hidden by the robot mask),
+    and the prompts are clicked on the first frame: the ball held on the ramp (positive),
+    floor, ramp, robot and wall (negative).
+    """
+    import math
+
+    from go2_safety.config import Config
+    from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World
+
+    sc = ScenarioConfig().model_copy(update={"foot_speed": speed})
+    if heading is not None:
+        sc = sc.model_copy(update={"ramp": sc.ramp.model_copy(update={"heading": heading})})
+    base = Config.model_validate({"camera": {"source": "sim"}})
+    cam = OverheadCamera.from_config(base.camera)
+    world = World(sc)
+    world.set_robot_pose(robot_pose)
+    first = world.state()
+    ball_px = cam.project(first.ball_position[None])[0]
+    neg = cam.project(np.array([[1.0, 1.5, 0.0], [robot_pose[0], robot_pose[1], 0.4], [1.75 + 0.15, 0.3, 0.15],
+                                [0.02, 1.8, 0.25], [2.6, 2.2, 0.0]]))
+    ramp = sc.ramp.corners()[:, :2]
+    p = {"segmenter": segmenter, "decode_scale": scale, "positive_prompts": [ball_px.tolist()],
+         "negative_prompts": neg.tolist(), "static_polygons": [ramp.tolist()]}
+    p.update(perception)
+    cfg = Config.model_validate({"camera": {"source": "sim"}, "perception": p})
+    assert math.isfinite(ball_px[0])
+    return cfg, sc, cam, SceneRenderer(sc, cam), world

@@ -46,20 +46,42 @@ def test_flow_of_an_empty_mask_is_none():
     assert flow_displacement(z, _u8(soft_disk_grid((1.0, 1.0), R_BALL, GRID))) is None
 
 
-def test_lowpass_follows_the_first_order_law():
-    """A constant step in measured speed decays with a = dt / (tau + dt) per frame."""
-    est = FlowVelocity(GRID.resolution, tau_s=0.05)
+def _speed_steps(est, speeds):
     p = np.array([1.0, 1.8])
     xs = [p.copy()]
-    for k in range(1, 8):
-        step = 0.03 if k <= 3 else 0.06  # 1.8 m/s then 3.6 m/s along x
-        p = p + [step, 0.0]
+    for s in speeds:  # x speed per frame [m/s]
+        p = p + [s * DT, 0.0]
         xs.append(p.copy())
-    vs = [est.update(k * DT, _u8(soft_disk_grid(x, R_BALL, GRID))) for k, x in enumerate(xs)]
+    return [est.update(k * DT, _u8(soft_disk_grid(x, R_BALL, GRID))) for k, x in enumerate(xs)]
+
+
+def test_lowpass_follows_the_first_order_law():
+    """A small step in speed (below the restart threshold) decays with a = dt / (tau + dt)."""
+    est = FlowVelocity(GRID.resolution, tau_s=0.05)
+    vs = _speed_steps(est, [1.8] * 3 + [2.1] * 4)
     a = DT / (0.05 + DT)
     v3 = vs[3][0]
-    expected = v3 + (1 - (1 - a) ** 4) * (3.6 - v3)
-    assert abs(vs[7][0] - expected) < 0.1
+    expected = v3 + (1 - (1 - a) ** 4) * (2.1 - v3)
+    assert abs(vs[7][0] - expected) < 0.03
+    assert vs[7][0] < 2.1 - 0.05  # still lagging: the filter did not restart
+
+
+def test_a_bounce_restarts_the_lowpass():
+    """Speed reversal (a wall bounce): the estimate follows at once instead of lagging."""
+    est = FlowVelocity(GRID.resolution, tau_s=0.05)
+    vs = _speed_steps(est, [2.5] * 3 + [-2.0] * 3)
+    assert abs(vs[-1][0] + 2.0) < 0.1
+
+
+def test_kalman_restarts_on_a_bounce():
+    kf = ConstantVelocityKF(accel_std=3.0, pos_std=0.003)
+    p = np.array([1.0, 1.0])
+    for k in range(10):
+        kf.update(k * DT, p + [3.0 * k * DT, 0.0])
+    turn = p + [3.0 * 9 * DT, 0.0]
+    for k in range(1, 4):
+        kf.update((9 + k) * DT, turn + [-2.0 * k * DT, 1.0 * k * DT])
+    np.testing.assert_allclose(kf.velocity, [-2.0, 1.0], atol=0.15)
 
 
 @pytest.mark.parametrize("speed", [1.0, 6.0])

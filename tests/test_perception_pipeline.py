@@ -1,0 +1,166 @@
+"""Perception pipeline on rendered frames with exact ground truth (go2_safety.scene).
+
+Must show (issue 5): mask IoU >= 0.9 for a ball at 1-6 m/s with motion blur and noise,
+floor position error <= 2 cm, velocity error <= 10 % after 5 frames; no obstacle in view
+gives an empty dynamic layer; bad frames give a reported gap and the pipeline goes on.
+References: the renderer's exact ball mask (coverage >= 1/2), the world's ball state.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from _perception_synth import scene_config
+from perception import PerceptionPipeline
+
+DT = 1.0 / 60.0
+
+
+def _run(segmenter, speed, seconds=1.6, tmp_path=None, **kw):
+    """Render a run; yield (state, frame, result) for every frame after the first.
+
+    The background segmenter gets the empty arena as ``perception.background_image``.
+    """
+    cfg, sc, cam, ren, world = scene_config(segmenter, speed, **kw)
+    if segmenter == "background":
+        path = tmp_path / "empty_arena.png"
+        cv2.imwrite(str(path), ren.background)
+        cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(update={"background_image": str(path)})})
+    pipe = PerceptionPipeline(cfg)
+    pipe.step(0.0, ren.render(world.state()).jpeg, tuple(world.state().robot_pose))
+    while world.t < seconds:
+        st = world.step(DT)
+        fr = ren.render(st)
+        yield st, fr, pipe.step(fr.stamp, fr.jpeg, tuple(st.robot_pose)), sc
+
+
+def _measure(segmenter, speed, **kw):
+    ious, pos, vflow, vkf = [], [], [], []
+    run_len = 0  # frames since the floor phase began or the last wall bounce
+    last_v = None
+    for st, fr, res, sc in _run(segmenter, speed, **kw):
+        assert res.ok, res.detail
+        v = st.ball_velocity[:2]
+        if st.ball_phase != "floor":
+            run_len, last_v = 0, None
+            continue
+        bounced = last_v is not None and np.dot(v, last_v) < 0.99 * np.dot(last_v, last_v)
+        run_len = 0 if bounced else run_len + 1
+        last_v = v
+        gt = fr.truth.ball_mask
+        m = res.full_resolution_mask(gt.shape[1], gt.shape[0])
+        ious.append((m & gt).sum() / (m | gt).sum())
+        assert len(res.centroids) == 1, f"expected one obstacle at t={st.t:.3f}, got {len(res.centroids)}"
+        pos.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
+        if run_len >= 5:
+            sp = np.linalg.norm(v)
+            vflow.append(np.linalg.norm(res.velocities_flow[0] - v) / sp)
+            vkf.append(np.linalg.norm(res.velocities_kf[0] - v) / sp)
+    return np.array(ious), np.array(pos), np.array(vflow), np.array(vkf)
+
+
+@pytest.mark.parametrize("speed", [1.0, 3.5, 6.0])
+def test_prompt_segmenter_meets_the_issue_targets(speed):
+    ious, pos, vflow, vkf = _measure("prompt", speed)
+    assert len(ious) > 40 and len(vflow) > 10
+    assert ious.min() >= 0.9, ious.min()
+    assert pos.max() <= 0.02, pos.max()
+    assert vflow.max() <= 0.10, vflow.max()
+    assert vkf.max() <= 0.10, vkf.max()
+
+
+@pytest.mark.parametrize("speed", [1.5, 6.0])
+def test_background_segmenter_meets_the_issue_targets(speed, tmp_path):
+    ious, pos, vflow, vkf = _measure("background", speed, heading=1.3, tmp_path=tmp_path)
+    assert ious.min() >= 0.9, ious.min()
+    assert pos.max() <= 0.02, pos.max()
+    assert max(vflow.max(), vkf.max()) <= 0.10
+
+
+def test_dynamic_layer_is_the_ball_footprint_on_the_grid():
+    """The layer is the ball's disk (radius r) around its true floor position, not its shadow."""
+    cfg, sc, cam, ren, world = scene_config("prompt", 2.0)
+    pipe = PerceptionPipeline(cfg)
+    centres = pipe.grid.cell_centres()
+    ious = []
+    while world.t < 1.2:
+        st = world.step(DT)
+        res = pipe.step(st.t, ren.render(st).jpeg, tuple(st.robot_pose))
+        if st.ball_phase != "floor":
+            continue
+        d = np.linalg.norm(centres - st.ball_position[:2], axis=2)
+        disk = d <= sc.ball.radius
+        layer = res.dynamic_layers[0]
+        ious.append((layer & disk).sum() / (layer | disk).sum())
+        assert layer.dtype == bool and layer.shape == pipe.grid.shape
+        assert not (layer & ~(d <= sc.ball.radius + 0.05)).any()  # nothing beyond one cell + blur
+    assert np.median(ious) >= 0.75, np.median(ious)
+
+
+def test_no_obstacle_in_view_gives_no_dynamic_layer_and_the_robot_is_not_one():
+    """Ball out of view; background subtraction sees the robot unless its pose masks it."""
+    from go2_safety.scene.world import WorldState
+
+    cfg, sc, cam, ren, world = scene_config("background", 2.0, robot_pose=(1.75, 2.75, 0.0))
+    bg = cv2.resize(ren.background, (320, 240), interpolation=cv2.INTER_AREA)
+    from perception.segmentation.background import BackgroundSegmenter
+
+    masked = PerceptionPipeline(cfg, segmenter=BackgroundSegmenter(bg, 40))
+    unmasked = PerceptionPipeline(cfg, segmenter=BackgroundSegmenter(bg, 40))
+    for k in range(5):
+        pose = np.array([1.75 + 0.1 * k, 2.75 - 0.05 * k, 0.2 * k])
+        st = WorldState(k * DT, np.array([30.0, 30.0, 0.11]), np.zeros(3), "stopped", pose, np.zeros(3), 10.0)
+        fr = ren.render(st)
+        res = masked.step(st.t, fr.jpeg, tuple(pose))
+        assert res.ok and res.dynamic_layers == [] and res.centroids.shape == (0, 2)
+        assert res.velocities_flow.shape == (0, 2) and not res.image_mask.any()
+        assert res.static_occupancy.any()
+        seen = unmasked.step(st.t, fr.jpeg, None)
+        assert len(seen.dynamic_layers) == 1  # the robot, when its pose is not given
+
+
+def test_bad_frames_are_reported_and_the_pipeline_goes_on():
+    cfg, sc, cam, ren, world = scene_config("prompt", 3.0)
+    pipe = PerceptionPipeline(cfg)
+    frames = []
+    while world.t < 1.3:
+        st = world.step(DT)
+        frames.append((st, ren.render(st)))
+    floor = [k for k, (st, _) in enumerate(frames) if st.ball_phase == "floor"]
+    k_bad = floor[10]
+    statuses = {}
+    for k, (st, fr) in enumerate(frames):
+        payload = fr.jpeg
+        if k == k_bad:
+            payload = fr.jpeg[: len(fr.jpeg) // 3]  # truncated JPEG
+        elif k == k_bad + 3:
+            payload = cv2.imencode(".jpg", cv2.resize(fr.bgr, (320, 240)))[1].tobytes()  # wrong size
+        elif k in (k_bad + 6, k_bad + 7):
+            continue  # dropped frames
+        res = pipe.step(fr.stamp, payload, tuple(st.robot_pose))
+        statuses[k] = res
+    bad, wrong, after_drop = statuses[k_bad], statuses[k_bad + 3], statuses[k_bad + 8]
+    assert not bad.ok and bad.gap and bad.status == "undecodable" and "truncated" in bad.detail
+    assert len(bad.dynamic_layers) == 1  # the last known obstacle is kept, flagged not ok
+    assert not wrong.ok and wrong.status == "wrong_size"
+    assert after_drop.ok and after_drop.gap and after_drop.status == "dropped" and after_drop.dropped_frames == 2
+    # tracking went on: the same obstacle id, velocity still right a few frames later
+    last_k = max(statuses)
+    st_last = frames[last_k][0]
+    final = statuses[last_k]
+    assert final.ok and not final.gap
+    assert list(final.track_ids) == list(statuses[floor[5]].track_ids)
+    v = st_last.ball_velocity[:2]
+    assert np.linalg.norm(final.velocities_kf[0] - v) / np.linalg.norm(v) < 0.1
+
+
+def test_static_layer_has_walls_border_and_ramp():
+    cfg, sc, cam, ren, world = scene_config("prompt", 2.0)
+    pipe = PerceptionPipeline(cfg)
+    occ = pipe.static_occupancy
+    grid = pipe.grid
+    c = grid.world_to_cell(np.array([[0.02, 1.8], [1.8, 3.58], [1.75, 0.45], [1.75, 2.75], [1.2, 1.2]]))
+    cells = [occ[int(round(r)), int(round(col))] for col, r in c]
+    assert cells == [True, True, True, False, False]
