@@ -136,3 +136,22 @@ def test_bad_camera_is_rejected():
         OverheadCamera(intrinsics=(0.0, 1.0, 1.0, 1.0))
     with pytest.raises(InputError, match="jpeg_quality"):
         SceneRenderer(ScenarioConfig(), OverheadCamera(), jpeg_quality=5)
+
+
+def test_distorted_tilted_render_is_consistent_with_the_camera_model():
+    cfg = CAM_CFG.model_copy(update={"intrinsics": (370.0, 365.0, 322.0, 241.0), "distortion": (-0.25, 0.06, 0.0, 0.0)})
+    cam = OverheadCamera.from_config(cfg, tilt=(0.05, -0.1, 0.1))
+    sc = scenario_from_dict({"render": {"noise_sigma": 0.0}})
+    w = World(sc)
+    w.set_robot_pose((1.2, 2.0, 0.7))
+    st = w.step(0.7)
+    assert st.ball_phase == "floor"
+    fr = SceneRenderer(sc, cam).render(st)
+    meas = cam.pixel_to_plane(_red_centroid(fr.bgr)[None, :], z=0.11)[0]
+    assert np.linalg.norm(meas - st.ball_position[:2]) < 0.01
+    # the robot's top centre, projected with distortion, lands on the drawn body
+    u, v = np.round(cam.project(np.array([[1.2, 2.0, 0.40]]))[0]).astype(int)
+    assert fr.bgr[v, u].max() < 90 and fr.truth.robot_mask[v, u]
+    # a floor point next to a wall corner lands on floor colour (blue-grey: B > R)
+    u, v = np.round(cam.project(np.array([[0.3, 0.3, 0.0]]))[0]).astype(int)
+    assert int(fr.bgr[v, u, 0]) - int(fr.bgr[v, u, 2]) > 15

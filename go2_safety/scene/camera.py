@@ -87,13 +87,16 @@ class OverheadCamera:
         return 0.5 * (self.K[0, 0] + self.K[1, 1])
 
     # --- projections -------------------------------------------------------------------
-    def project(self, points: np.ndarray) -> np.ndarray:
-        """World points (N, 3) [m] -> pixels (N, 2) [px], with distortion. Points must be in front of the camera."""
+    def project(self, points: np.ndarray, distort: bool = True) -> np.ndarray:
+        """World points (N, 3) [m] -> pixels (N, 2) [px], distorted as in the image unless ``distort=False``.
+
+        Points must be in front of the camera.
+        """
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         cam = pts @ self.R.T + self.t
         if np.any(cam[:, 2] <= 1e-9):
             raise InputError("cannot project points behind the camera")
-        if self.has_distortion:
+        if distort and self.has_distortion:
             rvec, _ = cv2.Rodrigues(self.R)
             uv, _ = cv2.projectPoints(pts, rvec, self.t, self.K, self.dist)
             return uv.reshape(-1, 2)

@@ -117,9 +117,9 @@ class SceneRenderer:
 
     def _fill_solid(self, img: np.ndarray, points: np.ndarray, top: np.ndarray, side_bgr, top_bgr) -> None:
         """Draw a convex solid: its projected hull in the side colour, then its top face."""
-        hull = cv2.convexHull(np.round(self.camera.project(points) * 16).astype(np.int32))
+        hull = cv2.convexHull(np.round(self.camera.project(points, distort=False) * 16).astype(np.int32))
         cv2.fillConvexPoly(img, hull, side_bgr, cv2.LINE_AA, shift=4)
-        face = np.round(self.camera.project(top) * 16).astype(np.int32)
+        face = np.round(self.camera.project(top, distort=False) * 16).astype(np.int32)
         cv2.fillConvexPoly(img, face, top_bgr, cv2.LINE_AA, shift=4)
 
     def _draw_background(self) -> np.ndarray:
@@ -135,7 +135,7 @@ class SceneRenderer:
         self._fill_solid(img, wedge, ramp, RAMP_SIDE_BGR, RAMP_TOP_BGR)
         for k in range(1, 6):  # plank seams across the slope
             a, b = ramp[0] + (ramp[3] - ramp[0]) * k / 6, ramp[1] + (ramp[2] - ramp[1]) * k / 6
-            pa, pb = np.round(cam.project(np.vstack([a, b])) * 16).astype(np.int32)
+            pa, pb = np.round(cam.project(np.vstack([a, b]), distort=False) * 16).astype(np.int32)
             cv2.line(img, tuple(pa), tuple(pb), RAMP_SIDE_BGR, 1, cv2.LINE_AA, shift=4)
         for x0, y0, x1, y1 in walls:
             box = _box_corners((x0 + x1) / 2, (y0 + y1) / 2, 0.0, x1 - x0, y1 - y0, 0.0, hw)
@@ -157,13 +157,13 @@ class SceneRenderer:
     def _draw_robot(self, img: np.ndarray, mask: np.ndarray, pose: np.ndarray) -> None:
         L, W, Ht = self.scenario.robot_size
         box = _box_corners(pose[0], pose[1], pose[2], L, W, 0.0, Ht)
-        hull = cv2.convexHull(np.round(self.camera.project(box) * 16).astype(np.int32))
+        hull = cv2.convexHull(np.round(self.camera.project(box, distort=False) * 16).astype(np.int32))
         cv2.fillConvexPoly(img, hull, ROBOT_SIDE_BGR, cv2.LINE_AA, shift=4)
         cv2.fillConvexPoly(mask, hull, 1, cv2.LINE_8, shift=4)
-        top = np.round(self.camera.project(box[4:]) * 16).astype(np.int32)
+        top = np.round(self.camera.project(box[4:], distort=False) * 16).astype(np.int32)
         cv2.fillConvexPoly(img, top, ROBOT_TOP_BGR, cv2.LINE_AA, shift=4)
         head = np.array([[pose[0] + 0.32 * L * math.cos(pose[2]), pose[1] + 0.32 * L * math.sin(pose[2]), Ht]])
-        hp = self.camera.project(head)[0]
+        hp = self.camera.project(head, distort=False)[0]
         rad = 0.06 * self.camera.focal / (self.camera.C[2] - Ht)
         cv2.circle(img, tuple(np.round(hp * 16).astype(int)), int(round(rad * 16)), ROBOT_MARKER_BGR, -1,
                    cv2.LINE_AA, shift=4)
