@@ -48,7 +48,11 @@ from go2_safety.errors import InputError, RecordingError
 IMAGE_SCHEMAS = ("foxglove.CompressedImage", "foxglove.RawImage")
 
 _NUM = {"type": "number"}
-_VEC = lambda n: {"type": "array", "items": _NUM, "minItems": n, "maxItems": n}  # noqa: E731
+
+
+def _VEC(n: int) -> dict[str, Any]:
+    return {"type": "array", "items": _NUM, "minItems": n, "maxItems": n}
+
 
 #: JSON Schemas of the project's own channels (schema name -> schema). Units in descriptions.
 JSON_SCHEMAS: dict[str, dict[str, Any]] = {

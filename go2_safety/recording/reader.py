@@ -27,11 +27,10 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-from mcap.exceptions import McapError
+from mcap.data_stream import ReadDataStream
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
-from mcap.data_stream import ReadDataStream
 from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
@@ -141,14 +140,13 @@ class RecordingReader:
         self.summary = self._read_summary()
 
     def _read_summary(self) -> Summary | None:
+        """The summary of a complete, indexed file; None means: read linearly (missing or cut summary)."""
+        if not _has_magic(self.path):
+            raise RecordingError(f"{self.path}: not an MCAP file (it does not start with the MCAP magic bytes)")
         with open(self.path, "rb") as f:
             try:
                 summary = SeekingReader(f).get_summary()
-            except McapError as err:
-                if "magic" in str(err).lower() and self.size >= 8 and not _has_magic(self.path):
-                    raise RecordingError(f"{self.path}: not an MCAP file ({err})") from None
-                return None
-            except Exception:  # truncated footer: struct.error, EndOfFile, ...
+            except Exception:  # cut footer or summary: McapError, struct.error, EndOfFile, ...
                 return None
         if summary is None or not summary.chunk_indexes:
             return None

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,7 @@ class Recorder:
             self._writer.add_metadata("go2_safety", {str(k): str(v) for k, v in metadata.items()})
 
     # --- channels --------------------------------------------------------------------
-    def _channel(self, topic: str, schema_name: str, encoding: str, register) -> int:
+    def _channel(self, topic: str, schema_name: str, encoding: str, register: Callable[[], int]) -> int:
         if self._closed:
             raise RecordingError(f"{self.path}: recorder is closed; cannot write to {topic!r}")
         ch = self._channels.get(topic)
