@@ -202,3 +202,28 @@ def test_not_an_mcap_file(tmp_path):
         RecordingReader(path)
     with pytest.raises(RecordingError, match="no such recording"):
         RecordingReader(tmp_path / "missing.mcap")
+
+
+def test_killed_recorder_loses_at_most_the_open_chunk(tmp_path):
+    """A process that dies without closing the recorder leaves every finished chunk readable."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "killed.mcap"
+    code = (
+        "import os, sys\n"
+        "from go2_safety.recording import Recorder\n"
+        f"rec = Recorder({str(path)!r}, chunk_size=1024, compression='none')\n"
+        "for k in range(100):\n"
+        "    rec.write_image('/camera/image', k / 60, bytes([k]) * 300)\n"
+        "os._exit(0)\n"  # no close, no interpreter cleanup
+    )
+    root = str(__import__("pathlib").Path(__file__).resolve().parents[1])
+    subprocess.run([sys.executable, "-c", code], cwd=root, check=True, timeout=120)
+    reader = RecordingReader(path)
+    got = [m.message.data for m in reader.messages()]
+    # ~330 B per message record and 1 KiB chunks: a chunk closes after 4 messages, so at most 4 are
+    # lost (a user-space write buffer of 8 KiB would hold back ~6 more chunks)
+    assert 96 <= len(got) < 100
+    assert got == [bytes([k]) * 300 for k in range(len(got))]
+    assert reader.report is not None and reader.report.messages == len(got)

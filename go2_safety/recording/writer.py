@@ -11,7 +11,9 @@ Usage::
 Stamps are seconds in the recorder's clock (simulation time, or Unix time on the robot);
 the MCAP log time is the stamp in nanoseconds. Messages are written to chunks of at most
 ``chunk_size`` bytes (before compression), so a crash loses at most the open chunk; leaving
-the ``with`` block, also by an exception, writes the summary and footer.
+the ``with`` block, also by an exception, writes the summary and footer. Finished chunks go
+straight to the operating system (no user-space buffer), so even a killed process leaves
+every finished chunk on disk.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ class Recorder:
             raise InputError(f"chunk_size must be >= 1024 bytes, got {chunk_size}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        self._file = _UnbufferedFile(open(self.path, "wb"))  # noqa: SIM115 (closed in close())
         self._writer = McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._writer.start(profile="", library=f"go2-safety {__version__}")
         self._schemas: dict[str, int] = {}
@@ -126,6 +128,11 @@ class Recorder:
         self.write_protobuf(topic, stamp, m.scene_update(stamp, items, frame_id))
 
     # --- lifetime --------------------------------------------------------------------
+    def flush(self) -> None:
+        """Close the open chunk now and hand everything written so far to the operating system."""
+        if not self._closed:
+            self._writer.flush()
+
     @property
     def message_counts(self) -> dict[str, int]:
         return dict(self._counts)
@@ -146,6 +153,27 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _UnbufferedFile:
+    """A binary file whose every write is flushed: the mcap writer only writes whole records (chunks)."""
+
+    def __init__(self, f: Any) -> None:
+        self._f = f
+
+    def write(self, data: bytes) -> int:
+        n = self._f.write(data)
+        self._f.flush()
+        return n
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def close(self) -> None:
+        self._f.close()
 
 
 def _json_default(obj: Any) -> Any:
