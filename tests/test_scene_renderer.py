@@ -49,6 +49,7 @@ def test_tilted_distorted_camera_round_trips():
 
 def _render_run(sc: ScenarioConfig, cam: OverheadCamera, seconds: float, fps: float = 60.0):
     w, ren = World(sc), SceneRenderer(sc, cam)
+    w.set_robot_pose((0.5, 3.25, 0.0))  # out of the ball's way: the robot would hide it
     for _ in range(int(round(seconds * fps))):
         yield ren.render(w.step(1.0 / fps))
 
@@ -155,3 +156,22 @@ def test_distorted_tilted_render_is_consistent_with_the_camera_model():
     # a floor point next to a wall corner lands on floor colour (blue-grey: B > R)
     u, v = np.round(cam.project(np.array([[0.3, 0.3, 0.0]]))[0]).astype(int)
     assert int(fr.bgr[v, u, 0]) - int(fr.bgr[v, u, 2]) > 15
+
+
+def test_robot_hides_the_ball_behind_it():
+    sc = scenario_from_dict({"render": {"noise_sigma": 0.0, "exposure_s": 0.0}})
+    cam = OverheadCamera.from_config(CAM_CFG)
+    ren = SceneRenderer(sc, cam)
+    st0 = World(sc).state()
+    # ball touching the robot's far long side (away from the camera nadir at y = 1.8): partly hidden
+    y = 2.75 + 0.185 + 0.11
+    st = type(st0)(**{**st0.__dict__, "ball_position": np.array([1.75, y, 0.11]), "ball_velocity": np.zeros(3)})
+    fr = ren.render(st)
+    m, rm = fr.truth.ball_mask, fr.truth.robot_mask
+    assert not np.any(m & rm)
+    # by hand: the plane through the camera and the robot's top far edge (y = 2.935, z = 0.4) passes
+    # 7 mm beyond the ball centre (y = 3.045, z = 0.11), 0.064 r: about 46 % of the ball stays visible
+    # (+- a pixel row of rasterisation, 5 % of the ball's area)
+    full = np.pi * (360 * 0.11 / np.sqrt(3.09**2 - 0.11**2)) ** 2
+    assert 0.36 * full < m.sum() < 0.56 * full
+    assert fr.truth.ball_centroid_px[1] < fr.truth.ball_center_px[1]  # the visible part lies beyond (up in the image)

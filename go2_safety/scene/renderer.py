@@ -1,7 +1,8 @@
 """Overhead-camera renderer of the dodgeball scene (OpenCV drawing, numpy ray casting).
 
 The static part (floor texture, lighting, walls, ramp) is drawn once. Each frame copies
-it, draws the robot (dark grey box with a yellow head marker) and the red ball, adds
+it, draws the red ball and then the robot (dark grey box with a yellow head marker; it
+hides the part of the ball behind it, also in the ball's ground-truth mask), adds
 sensor noise and encodes JPEG. The ball is ray cast exactly: a pixel's coverage is the
 anti-aliased fraction of its ray that hits the sphere, averaged over sub-samples of the
 exposure (motion blur along the velocity). The frame is stamped at mid-exposure.
@@ -48,8 +49,8 @@ class FrameTruth:
     robot_pose: np.ndarray  # (3,) x, y, yaw
     robot_velocity: np.ndarray  # (3,) vx, vy, wz
     ball_center_px: np.ndarray  # (2,) projection of the ball centre
-    ball_centroid_px: np.ndarray | None  # (2,) coverage-weighted centroid of the drawn ball; None if unseen
-    ball_mask: np.ndarray  # (H, W) bool, coverage >= 0.5
+    ball_centroid_px: np.ndarray | None  # (2,) coverage-weighted centroid of the visible ball; None if unseen
+    ball_mask: np.ndarray  # (H, W) bool, visible coverage >= 0.5
     robot_mask: np.ndarray  # (H, W) bool
     floor_homography: np.ndarray  # (3, 3) undistorted pixel -> floor (z = 0)
 
@@ -214,9 +215,11 @@ class SceneRenderer:
         cam = self.camera
         img = self.background.copy()
         robot_mask = np.zeros((cam.height, cam.width), np.uint8)
-        self._draw_robot(img, robot_mask, state.robot_pose)
         ball = self._draw_ball(img, state.ball_position, state.ball_velocity)
+        # the robot's body (0.4 m tall) is nearer the camera than the ball wherever their images overlap
+        self._draw_robot(img, robot_mask, state.robot_pose)
         cover, u0, v0 = ball if ball is not None else (np.zeros((0, 0), np.float32), 0, 0)
+        cover = cover * (1 - robot_mask[v0:v0 + cover.shape[0], u0:u0 + cover.shape[1]])
         if self._maps is not None:
             full = np.zeros((cam.height, cam.width), np.float32)
             full[v0:v0 + cover.shape[0], u0:u0 + cover.shape[1]] = cover
