@@ -1,4 +1,5 @@
-"""CLI: ``go2-safety sim-go2`` (a simulated Go2 on Zenoh) and ``go2-safety bench bridge``."""
+"""CLI: ``go2-safety sim-go2`` (a simulated Go2 on Zenoh), ``go2-safety robot-cmd`` (one sport
+request, e.g. RecoveryStand after an e-stop) and ``go2-safety bench bridge`` (latencies)."""
 
 from __future__ import annotations
 
@@ -34,11 +35,10 @@ def _sim_go2(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM closes the session cleanly too
     cfg = _bridge_config(args)
     connect = tuple(args.connect or ())
-    endpoint = args.listen if args.listen else (None if connect else "tcp/127.0.0.1:7447")
-    sim = SimGo2(cfg, endpoint=endpoint, connect=connect).start()
+    sim = SimGo2(cfg, endpoint=args.listen, connect=connect).start()  # default: listen where the bridge connects
     log.info(
         "simulated Go2 %s %s; requests on %r, state on %r at %.0f Hz (Ctrl-C to stop)",
-        "listening on" if endpoint else "connecting to", endpoint or ", ".join(connect),
+        "connecting to" if connect else "listening on", ", ".join(connect or sim.listen),
         sim.keys.request, sim.keys.state, cfg.sim.rate_hz,
     )
     deadline = None if args.duration is None else time.monotonic() + args.duration
@@ -218,7 +218,7 @@ def register(reg) -> None:
         "sim-go2", "run a simulated Go2 on Zenoh (zenoh-bridge-dds keys, 516-byte SportModeState_)", _sim_go2
     )
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--listen", metavar="ENDPOINT", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    where.add_argument("--listen", metavar="ENDPOINT", help="Zenoh endpoint to listen on (default: bridge.listen, else bridge.connect: tcp/127.0.0.1:7447)")
     where.add_argument("--connect", metavar="ENDPOINT", action="append", help="Zenoh endpoint to connect to")
     p.add_argument("--config", metavar="FILE", help="YAML config (bridge section: keys, sim dynamics)")
     p.add_argument("--insecure", action="store_true", help="allow a plain listener on all interfaces")

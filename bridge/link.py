@@ -38,8 +38,9 @@ from bridge.estop import CanEStop
 from bridge.idl import Request_
 from bridge.requests import RequestFactory
 from bridge.streamer import CommandStreamer
-from bridge.transport import command_publisher, open_session, resolve_keys, session_config
+from bridge.transport import bridge_section, command_publisher, open_session, resolve_keys, session_config
 from bridge.watchdog import LinkHealth, StopReason, Watchdog
+from go2_safety.config import Config
 from go2_safety.config.bridge import BridgeConfig
 from go2_safety.errors import BridgeError
 
@@ -50,20 +51,20 @@ class Go2Link:
     """Planner -> Go2 link over Zenoh. Times are [s] on ``clock``; velocities [m/s], [rad/s].
 
     Args:
-        config: the bridge section (keys, endpoints, rates, limits, e-stop).
+        config: the bridge section (keys, endpoints, rates, limits, e-stop) or the whole Config.
         clock: time source shared with the caller (ManualClock for lock-step).
         listen, connect: override ``config.listen`` / ``config.connect``.
     """
 
     def __init__(
         self,
-        config: BridgeConfig,
+        config: BridgeConfig | Config,
         *,
         clock: Clock | None = None,
         listen: tuple[str, ...] | None = None,
         connect: tuple[str, ...] | None = None,
     ) -> None:
-        self.config = config
+        self.config = config = bridge_section(config)
         self.clock = clock or MonotonicClock()
         self.keys = resolve_keys(config)
         self.streamer = CommandStreamer(config)

@@ -27,7 +27,10 @@ from bridge.codec import decode_request, encode
 from bridge.dynamics import Go2Dynamics, SimTruth
 from bridge.idl import Request_, Response_, ResponseHeader_, ResponseStatus_
 from bridge.requests import Api, parse_move
-from bridge.transport import command_publisher, open_session, resolve_keys, session_config, state_publisher
+from bridge.transport import (
+    bridge_section, command_publisher, open_session, resolve_keys, session_config, state_publisher,
+)
+from go2_safety.config import Config
 from go2_safety.config.bridge import BridgeConfig
 from go2_safety.errors import BridgeError, InputError
 
@@ -38,7 +41,7 @@ class SimGo2:
     """A simulated Go2 behind zenoh-bridge-dds (keys from ``config``).
 
     Args:
-        config: the bridge section; ``config.sim`` holds the dynamics.
+        config: the bridge section (or the whole Config); ``config.sim`` holds the dynamics.
         endpoint: Zenoh endpoint to listen on (default: ``config.listen``, else the
             endpoints the bridge connects to, so the default configs meet on loopback).
         connect: endpoints to connect to instead of / besides listening.
@@ -48,14 +51,14 @@ class SimGo2:
 
     def __init__(
         self,
-        config: BridgeConfig,
+        config: BridgeConfig | Config,
         endpoint: str | None = None,
         *,
         connect: tuple[str, ...] = (),
         clock: Clock | None = None,
         initial_pose: tuple[float, float, float] | None = None,
     ) -> None:
-        self.config = config
+        self.config = config = bridge_section(config)
         self.clock = clock or MonotonicClock()
         self.keys = resolve_keys(config)
         self.dynamics = Go2Dynamics(config.sim, t0=self.clock.now(), pose=initial_pose)
@@ -68,10 +71,10 @@ class SimGo2:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if endpoint is not None:
-            listen: tuple[str, ...] = (endpoint,)
+            self.listen: tuple[str, ...] = (endpoint,)
         else:
-            listen = () if connect else (config.listen or config.connect)
-        self.session = open_session(session_config(config, listen=listen, connect=connect, mode="peer"))
+            self.listen = () if connect else (config.listen or config.connect)
+        self.session = open_session(session_config(config, listen=self.listen, connect=connect, mode="peer"))
         try:
             self._state_pub = state_publisher(self.session, self.keys.state)
             self._response_pub = command_publisher(self.session, self.keys.response)

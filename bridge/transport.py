@@ -30,6 +30,14 @@ KEY_PRESETS: dict[str, tuple[str, str, str]] = {
 _ALL_INTERFACES = ("0.0.0.0", "[::]", "::", "")
 
 
+def bridge_section(config) -> BridgeConfig:
+    """The bridge section of a whole :class:`~go2_safety.config.Config`, or a BridgeConfig as is."""
+    section = getattr(config, "bridge", config)
+    if not isinstance(section, BridgeConfig):
+        raise ConfigError(f"expected a Config or BridgeConfig, got {type(config).__name__}")
+    return section
+
+
 @dataclass(frozen=True)
 class Keys:
     """Key expressions of the sport service on Zenoh."""

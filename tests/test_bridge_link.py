@@ -189,8 +189,9 @@ def test_non_finite_command_stops(stack):
 
 
 def test_leaving_the_context_sends_stop_move(stack):
+    from go2_safety.config import Config
     ep = loopback()
-    cfg = BridgeConfig(connect=(ep,))
+    cfg = Config(bridge=BridgeConfig(connect=(ep,)))  # the whole Config is accepted too
     sim = stack.enter_context(SimGo2(cfg, endpoint=ep))
     rec = Recorder(sim)
     with Go2Link(cfg) as link:
