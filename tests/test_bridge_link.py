@@ -343,3 +343,54 @@ def test_state_without_path_point_on_the_wire(stack):
     assert loop.link.wait_state(seq + 1, 10.0)
     assert (loop.link.latest_state().x, loop.link.latest_state().y) == (3.0, 1.0)
     assert loop.link.malformed_states == 0
+
+
+def test_stale_state_stops_and_stop_move_repeats_while_stopped(stack):
+    cfg = BridgeConfig(state_stale_s=0.2, stop_resend_s=0.5, stale_s=10.0)
+    loop, rec, _ = lockstep_pair(stack, cfg)
+    link, clock = loop.link, loop.clock
+    link.submit(0.3, 0.0, clock.now())
+    loop.step(0.01)
+    t_state = clock.now()  # the last state the robot publishes
+    stops, zeros = [], []
+    for _ in range(120):  # 1.2 s: the robot receives requests but publishes no state
+        now = clock.now()
+        sent = link.tick(now)
+        stops += [now for r in sent if r.header.identity.api_id == Api.STOP_MOVE]
+        zeros += [now for r in sent if r.header.identity.api_id == Api.MOVE and parse_move(r) == (0.0, 0.0, 0.0)]
+        clock.advance(0.01)
+    assert cfg.state_stale_s < zeros[0] - t_state <= cfg.state_stale_s + 0.011  # the first tick past the limit
+    assert stops[0] == zeros[0]
+    assert all(b - a == pytest.approx(0.01) for a, b in zip(zeros, zeros[1:]))  # Move(0,0,0) every tick
+    assert len(stops) >= 2 and all(b - a == pytest.approx(cfg.stop_resend_s, abs=0.011) for a, b in zip(stops, stops[1:]))
+    assert wait_until(lambda: sum(it[2] == Api.STOP_MOVE for it in rec.snapshot()) >= len(stops), 10.0)
+    assert link.stop_reason.kind == "stale_state"
+
+
+def test_non_finite_state_stops(stack):
+    from bridge.codec import RobotState
+    loop, rec, _ = lockstep_pair(stack, BridgeConfig())
+    link = loop.link
+    link.submit(0.3, 0.0, loop.clock.now())
+    loop.step(DT)
+    assert link.stop_reason is None
+    seq = link.state_seq
+    bad = RobotState(stamp=1.0, x=math.nan, y=0.0, yaw=0.0, vx=0.0, vy=0.0, yaw_speed=0.0)
+    loop.sim.session.put(link.keys.state, encode(bad.to_msg()))
+    assert link.wait_state(seq + 1, 10.0)
+    link.tick(loop.clock.now())
+    assert link.stop_reason.kind == "nonfinite_state"
+
+
+def test_requests_travel_with_real_time_priority_drop_and_express(stack):
+    loop, rec, _ = lockstep_pair(stack, BridgeConfig())
+    samples = []
+    loop.sim.session.declare_subscriber(loop.link.keys.request, samples.append)  # beside the robot's own
+    loop.link.submit(0.1, 0.0, loop.clock.now())
+    loop.step(DT)
+    assert wait_until(lambda: bool(samples), 10.0)
+    smp = samples[-1]
+    assert smp.priority == zenoh.Priority.REAL_TIME
+    assert smp.congestion_control == zenoh.CongestionControl.DROP
+    assert smp.express is True
+    assert len(smp.payload.to_bytes()) == len(encode(loop.link.requests.move(0.1, 0.0, 0.0)))
