@@ -107,3 +107,30 @@ def test_safety_feedback_matters_alpha_zero_is_vacuous_and_exits_sooner():
         assert freedman_bound(0.0, H0, 0.03, 0.01, K) == pytest.approx(1.0, abs=1e-12)
         assert _exit_frequency(hs0, K) >= _exit_frequency(hs9, K)
     assert _exit_frequency(hs0, 10) > 0.5
+
+
+def test_issf_thm4_under_bounded_disturbance():
+    # Same closed loop, now with a bounded disturbance |d_k| <= delta_bar (Sec. IV, (11)):
+    # h = 1 - x has L_h = 1, so Thm. 4 gives h(x_k) >= alpha^k h0 - sum_{i<k} alpha^i delta_bar
+    # and invariance of C_d, d = delta_bar T_f(alpha) = 0.02 * 10 = 0.2.
+    from go2_safety.theory.bounds import issf_margin, issf_trajectory_bound
+
+    delta_bar, K = 0.02, 80
+    rng = np.random.default_rng(4)
+    random_half = np.arange(RUNS) < RUNS // 2  # the other half is adversarial: d = +delta_bar
+    x = np.full(RUNS, 1.0 - H0)
+    hs = [1.0 - x]
+    for _ in range(K):
+        h = 1.0 - x
+        u = np.minimum(KP * (2.0 - x), (1.0 - ALPHA) * h / DT)
+        d = np.where(random_half, rng.uniform(-delta_bar, delta_bar, size=RUNS), delta_bar)
+        x = x + DT * u + d
+        hs.append(1.0 - x)
+    hs = np.asarray(hs)
+    bound = issf_trajectory_bound(H0, ALPHA, 1.0, delta_bar, np.arange(K + 1))
+    assert np.all(hs >= bound[:, None] - 1e-12)
+    assert hs.min() >= -issf_margin(ALPHA, 1.0, delta_bar)
+    # the adversarial runs (d = +delta_bar pushes x toward the boundary every step, DCBF
+    # active since h < 1) follow the bound exactly: h_{k+1} = alpha h_k - delta_bar
+    np.testing.assert_allclose(hs[:, -1], bound, atol=1e-12)
+    assert np.all(hs[:, random_half] >= bound[:, None] - 1e-12)

@@ -62,3 +62,13 @@ def test_bad_input():
         RiskMonitor(0.9, 1.0, 0.0, 0.05, 5)
     with pytest.raises(InputError, match="finite"):
         RiskMonitor(0.9, 1.0, 0.1, 0.05, 5).step(float("nan"))
+
+
+def test_estimate_fits_the_planner_diagnostics_message():
+    # The recording's go2_safety.PlannerDiagnostics JSON message carries the estimate as is.
+    from go2_safety.recording.messages import check_json
+
+    r = RiskMonitor(0.8, 1.0, 0.05, 0.02, 10).step(0.4, h_pred_next=0.35)
+    msg = {"h": 0.4, "alpha": 0.8, "solve_time_s": 0.002, "status": "solved", "risk": r.as_dict()}
+    check_json("/planner/diagnostics", "go2_safety.PlannerDiagnostics", msg)
+    assert json.loads(json.dumps(msg))["risk"]["ville_K"] == pytest.approx(1 - 0.8**10 * 0.4)

@@ -13,14 +13,12 @@ import numpy as np
 import pytest
 from scipy.stats import beta
 
+from go2_safety.config import ControllerConfig
 from go2_safety.errors import InputError
+from go2_safety.planning import make_planner
 from go2_safety.theory.bounds import cantelli_union_bound
 from go2_safety.theory.kalman import kalman_predict, kalman_update, robot_obstacle_model
 from go2_safety.theory.sup_mario import SupMario, belief_h, belief_h_std_bound
-
-planning = pytest.importorskip("go2_safety.planning.mpc_osqp", reason="needs the MPC+DCBF planner")
-from go2_safety.planning.dynamics import SingleIntegrator  # noqa: E402
-from go2_safety.planning.problem import MPCSpec  # noqa: E402
 
 DT, ALPHA, N, R_OBS, K = 0.05, 0.9, 20, 0.5, 40
 X0 = np.array([0.0, 0.0, 2.0, 0.3, -1.0, 0.0])
@@ -33,10 +31,10 @@ def _model():
                                 obstacle_accel_std=0.5, obstacle_meas_std=0.01)
 
 
-def _controller(model):
-    spec = MPCSpec(model=SingleIntegrator(DT), horizon=N, alpha=ALPHA, u_lower=-1.5, u_upper=1.5)
-    # OSQP max_iter raised from the planner's 400: fewer 'failed' steps (zero-velocity fallback)
-    return SupMario(planning.RTIPlanner(spec, max_iter=4000), model, X0, P0, radius=R_OBS)
+def _controller(model, dt: float = DT):
+    # OSQP max_iter raised from the default 400: fewer 'failed' steps (zero-velocity fallback)
+    cfg = ControllerConfig(kind="mpc-dcbf", horizon=N, dt=dt, alpha=ALPHA, v_max=1.5, osqp_max_iter=4000)
+    return SupMario(make_planner(cfg), model, X0, P0, radius=R_OBS)
 
 
 def _closed_loop(runs: int, seed: int):
@@ -140,9 +138,8 @@ def test_sigma_h_bounds_the_conditional_std_of_h():
 
 def test_model_mismatch_and_missing_measurement():
     model = _model()
-    spec = MPCSpec(model=SingleIntegrator(0.1), horizon=N, alpha=ALPHA, u_lower=-1.5, u_upper=1.5)
     with pytest.raises(InputError, match="robot block"):
-        SupMario(planning.RTIPlanner(spec), model, X0, P0, radius=R_OBS)
+        _controller(model, dt=0.1)
     ctl = _controller(model)
     s = ctl.step(None, 0.0, GOAL)  # no measurement: plan on the prior
     assert not s.measured and np.allclose(s.x_hat, X0)
