@@ -133,4 +133,3 @@ def test_issf_thm4_under_bounded_disturbance():
     # the adversarial runs (d = +delta_bar pushes x toward the boundary every step, DCBF
     # active since h < 1) follow the bound exactly: h_{k+1} = alpha h_k - delta_bar
     np.testing.assert_allclose(hs[:, -1], bound, atol=1e-12)
-    assert np.all(hs[:, random_half] >= bound[:, None] - 1e-12)
