@@ -202,6 +202,7 @@ def test_leaving_the_context_sends_stop_move(stack):
 def test_signal_sends_stop_move(stack):
     loop, rec, _ = lockstep_pair(stack, BridgeConfig())
     link = loop.link
+    previous = signal.getsignal(signal.SIGTERM)
     link.install_signal_handlers()
     with pytest.raises(SystemExit):
         os.kill(os.getpid(), signal.SIGTERM)
@@ -209,7 +210,7 @@ def test_signal_sends_stop_move(stack):
     assert link.stop_reason.message == "signal SIGTERM"
     assert wait_until(lambda: rec.snapshot()[-1][2] == Api.STOP_MOVE, 10.0)
     link.close()
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) is previous  # handlers restored on close
 
 
 def test_realtime_sim_publishes_the_full_516_byte_state(stack):
