@@ -105,32 +105,43 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _best(fn, repeats: int = 3) -> float:
+    """Shortest wall time of ``repeats`` runs of fn() [s] (the machine is shared: the best run is the least disturbed)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
 def _bench(args: argparse.Namespace) -> int:
     from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World
 
     cfg = Config()
     sc = ScenarioConfig()
     renderer = SceneRenderer(sc, OverheadCamera.from_config(cfg.camera), cfg.camera.jpeg_quality)
-    world = World(sc)
     dt = 1.0 / cfg.camera.fps
-    t = time.perf_counter()
-    frames = [renderer.render(world.step(dt)) for _ in range(min(args.frames, 240))]
-    render_ms = (time.perf_counter() - t) / len(frames) * 1e3
+    states = []
+    world = World(sc)
+    for _ in range(120):  # the ball's first 2 s: held, on the ramp, rolling
+        states.append(world.step(dt))
+    frames = [renderer.render(s) for s in states]
+    render_s = _best(lambda: [renderer.render(s) for s in states])
     jpegs = [frames[k % len(frames)].jpeg for k in range(args.frames)]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
-        t = time.perf_counter()
-        with Recorder(path, chunk_size=cfg.recording.chunk_size) as rec:
-            for k, jpeg in enumerate(jpegs):
-                rec.write_image("/camera/image", k * dt, jpeg)
-        record_s = time.perf_counter() - t
+
+        def record() -> None:
+            with Recorder(path, chunk_size=cfg.recording.chunk_size) as rec:
+                for k, jpeg in enumerate(jpegs):
+                    rec.write_image("/camera/image", k * dt, jpeg)
+
+        record_s = _best(record)
         reader = RecordingReader(path)
-        t = time.perf_counter()
         n = sum(1 for _ in reader.messages("/camera/image"))
-        replay_s = time.perf_counter() - t
-        t = time.perf_counter()
-        m = sum(int(img.shape[0] > 0) for _, img in reader.images("/camera/image"))
-        decode_s = time.perf_counter() - t
+        replay_s = _best(lambda: sum(1 for _ in reader.messages("/camera/image")))
+        decode_s = _best(lambda: sum(1 for _ in reader.images("/camera/image")))
         size = path.stat().st_size
     fps = cfg.camera.fps
     res = {
@@ -139,17 +150,19 @@ def _bench(args: argparse.Namespace) -> int:
         "image": f"{cfg.camera.width}x{cfg.camera.height} jpeg q{cfg.camera.jpeg_quality}",
         "mean_jpeg_kb": round(float(np.mean([len(j) for j in jpegs])) / 1e3, 1),
         "file_mb": round(size / 1e6, 2),
-        "render_ms_per_frame": round(render_ms, 2),
-        "record_fps": round(args.frames / record_s, 1),
+        "render_ms_per_frame_incl_jpeg": round(render_s / len(states) * 1e3, 2),
+        "record_fps": round(n / record_s, 1),
         "replay_read_fps": round(n / replay_s, 1),
         "replay_read_x_realtime_60fps": round(n / replay_s / fps, 1),
-        "replay_read_decode_jpeg_fps": round(m / decode_s, 1),
+        "replay_read_decode_jpeg_fps": round(n / decode_s, 1),
+        "replay_read_decode_x_realtime_60fps": round(n / decode_s / fps, 1),
         "target_replay_x_realtime": 10.0,
+        "timing": "best of 3 runs",
         "opencv_threads": cv2.getNumThreads(),
     }
     if args.json:
         print(json.dumps(res))
     else:
         for k, v in res.items():
-            print(f"{k:32s} {v}")
+            print(f"{k:36s} {v}")
     return 0
