@@ -94,26 +94,30 @@ class SceneRenderer:
         gain = 1.0 - rc.vignetting * (u * u + v * v) / 2.0 + rc.light_gradient * 0.5 * u
         return gain.astype(np.float32)
 
-    def _floor_texture(self) -> np.ndarray:
-        """Floor image in world coordinates at 5 mm/px and the homography from it to the image."""
-        sc, rng = self.scenario, np.random.default_rng(self.scenario.render.seed)
-        res, pad = 0.005, 3.0
+    def _floor_texture(self) -> tuple[np.ndarray, np.ndarray]:
+        """Floor image in world coordinates at 6 mm/px over the visible floor, and the homography from it to the image."""
+        sc, cam, rng = self.scenario, self.camera, np.random.default_rng(self.scenario.render.seed)
+        res, tile = 0.006, 0.6
         xmin, ymin, xmax, ymax = sc.safe_region
-        x0, y0 = xmin - pad, ymin - pad
-        n = int(round((max(xmax - xmin, ymax - ymin) + 2 * pad) / res))
-        jj, ii = np.meshgrid(np.arange(n), np.arange(n))
-        x, y = x0 + (jj + 0.5) * res, y0 + (n - 1 - ii + 0.5) * res
-        tile = 0.6
+        corners = np.array([[0, 0], [cam.width, 0], [0, cam.height], [cam.width, cam.height]], float)
+        h = np.column_stack([corners, np.ones(4)]) @ cam.pixel_to_plane_homography(0.0).T
+        seen = h[:, :2] / h[:, 2:3] if np.all(h[:, 2] > 0) else np.full((4, 2), np.nan)
+        lo = np.nan_to_num(np.maximum(np.nanmin(seen, axis=0), [xmin - 4.0, ymin - 4.0]) - 0.1, nan=xmin - 4.0)
+        hi = np.nan_to_num(np.minimum(np.nanmax(seen, axis=0), [xmax + 4.0, ymax + 4.0]) + 0.1, nan=xmax + 4.0)
+        x0, y0 = float(lo[0]), float(lo[1])
+        nx, ny = int(math.ceil((hi[0] - x0) / res)), int(math.ceil((hi[1] - y0) / res))
+        jj, ii = np.meshgrid(np.arange(nx, dtype=np.float32), np.arange(ny, dtype=np.float32))
+        x, y = x0 + (jj + 0.5) * res, y0 + (ny - 1 - ii + 0.5) * res
         tx, ty = np.floor((x - xmin) / tile).astype(int), np.floor((y - ymin) / tile).astype(int)
-        shade = rng.normal(0.0, 6.0, size=(64, 64))[tx % 64, ty % 64]
+        shade = rng.normal(0.0, 6.0, size=(64, 64)).astype(np.float32)[tx % 64, ty % 64]
         seam = (np.minimum((x - xmin) % tile, (y - ymin) % tile) < 0.006)
         inside = (x > xmin) & (x < xmax) & (y > ymin) & (y < ymax)
-        base = np.where(inside[..., None], np.array(FLOOR_BGR, float), np.array(OUTSIDE_BGR, float))
-        img = base + (shade * inside)[..., None] - 25.0 * (seam & inside)[..., None]
-        grain = cv2.GaussianBlur(rng.normal(0.0, 10.0, size=(n, n)).astype(np.float32), (0, 0), 1.2)
-        img = np.clip(img + grain[..., None], 0, 255).astype(np.uint8)
-        # texture pixel (j, i) -> world (x, y): x = x0 + (j + 0.5) res, y = y0 + (n - 0.5 - i) res
-        tex_to_world = np.array([[res, 0.0, x0 + 0.5 * res], [0.0, -res, y0 + (n - 0.5) * res], [0.0, 0.0, 1.0]])
+        base = np.where(inside[..., None], np.array(FLOOR_BGR, np.float32), np.array(OUTSIDE_BGR, np.float32))
+        grain = cv2.GaussianBlur(rng.normal(0.0, 10.0, size=(ny, nx)).astype(np.float32), (0, 0), 1.0)
+        img = base + (shade * inside - 25.0 * (seam & inside) + grain)[..., None]
+        img = np.clip(img, 0, 255).astype(np.uint8)
+        # texture pixel (j, i) -> world (x, y): x = x0 + (j + 0.5) res, y = y0 + (ny - 0.5 - i) res
+        tex_to_world = np.array([[res, 0.0, x0 + 0.5 * res], [0.0, -res, y0 + (ny - 0.5) * res], [0.0, 0.0, 1.0]])
         return img, self.camera.plane_to_pixel_homography(0.0) @ tex_to_world
 
     def _fill_solid(self, img: np.ndarray, points: np.ndarray, top: np.ndarray, side_bgr, top_bgr) -> None:
@@ -175,7 +179,7 @@ class SceneRenderer:
         f = cam.focal
         depth = cam.C[2] - pos[2]
         rad_px = f * r / max(depth - r, 1e-3)
-        blur_px = f * float(np.linalg.norm(vel[:2])) * te / max(depth, 1e-3)
+        blur_px = f * float(np.linalg.norm(vel)) * te / max(depth, 1e-3)
         n = int(np.clip(math.ceil(blur_px / 0.5), 1, 24)) if te > 0 else 1
         taus = (np.arange(n) + 0.5) / n * te - 0.5 * te if n > 1 else np.zeros(1)
         centres = pos[None, :] + taus[:, None] * vel[None, :]
