@@ -46,3 +46,13 @@ def test_fig2_bad_epsilons(tmp_path, capsys):
 
     with pytest.raises(SystemExit):
         main(["paper", "fig2", "--out", str(tmp_path), "--epsilons", "0,abc"])
+
+
+def test_bench_theory_prints_one_json_object(capsys):
+    assert main(["-q", "bench", "theory", "--json", "--runs", "2"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(out) == {"ville_freedman", "risk_monitor_step_us", "sup_mario"}
+    for row in out["ville_freedman"]["rows"]:
+        assert row["empirical"] <= row["ville"] and row["empirical"] <= row["freedman"] + 0.01
+    sm = out["sup_mario"]
+    assert sm["runs"] == 2 and sum(sm["status_counts"].values()) == 2 * (sm["K"] + 1)

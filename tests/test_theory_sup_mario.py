@@ -17,18 +17,13 @@ from go2_safety.config import ControllerConfig
 from go2_safety.errors import InputError
 from go2_safety.planning import make_planner
 from go2_safety.theory.bounds import cantelli_union_bound
-from go2_safety.theory.kalman import kalman_predict, kalman_update, robot_obstacle_model
+from go2_safety.theory.kalman import kalman_predict, kalman_update
+from go2_safety.theory.montecarlo import obstacle_scenario, sup_mario_runs
 from go2_safety.theory.sup_mario import SupMario, belief_h, belief_h_std_bound
 
 DT, ALPHA, N, R_OBS, K = 0.05, 0.9, 20, 0.5, 40
-X0 = np.array([0.0, 0.0, 2.0, 0.3, -1.0, 0.0])
-P0 = np.diag([1e-4, 1e-4, 4e-4, 4e-4, 0.1, 0.1])
 GOAL = np.zeros(2)
-
-
-def _model():
-    return robot_obstacle_model(DT, robot_process_std=0.005, robot_meas_std=0.005,
-                                obstacle_accel_std=0.5, obstacle_meas_std=0.01)
+MODEL, X0, P0 = obstacle_scenario(DT)
 
 
 def _controller(model, dt: float = DT):
@@ -37,33 +32,9 @@ def _controller(model, dt: float = DT):
     return SupMario(make_planner(cfg), model, X0, P0, radius=R_OBS)
 
 
-def _closed_loop(runs: int, seed: int):
-    """Simulate ``runs`` episodes of K steps; returns per-step records (runs, K) arrays."""
-    model = _model()
-    ctl = _controller(model)
-    rng = np.random.default_rng(seed)
-    h_true = np.empty((runs, K + 1))
-    h_bel = np.empty((runs, K + 1))
-    ok = np.zeros((runs, K), dtype=bool)
-    steps = []
-    for r in range(runs):
-        ctl.reset(X0, P0)
-        x = rng.multivariate_normal(X0, P0)
-        for k in range(K + 1):
-            y = model.C @ x + rng.multivariate_normal(np.zeros(model.p), model.R)
-            s = ctl.step(y, k * DT, GOAL)
-            h_true[r, k], h_bel[r, k] = belief_h(x, R_OBS), s.h_belief
-            if k < K:
-                ok[r, k] = s.first_row_ok
-                if r < 3:
-                    steps.append(s)
-            x = model.A @ x + model.B @ s.u + rng.multivariate_normal(np.zeros(model.n), model.Q)
-    return model, h_true, h_bel, ok, steps
-
-
 @pytest.fixture(scope="module")
 def loop():
-    return _closed_loop(runs=60, seed=5)
+    return sup_mario_runs(_controller(MODEL), X0, P0, runs=60, K=K, goal=GOAL)
 
 
 @pytest.mark.slow
@@ -71,7 +42,7 @@ def test_thm7_conditional_expectation_at_each_step(loop):
     # (37) E[h(x_hat_{k+1|k+1}) | G_k] >= alpha h(x_hat_{k|k}), evaluated exactly in
     # distribution at each recorded step: given G_k, x_k ~ N(x_hat, P); draw x_k, the
     # disturbance, the next measurement, run the filter's predict/update on every draw.
-    model, *_, steps = loop
+    model, steps = MODEL, loop.steps
     rng = np.random.default_rng(9)
     M, checked, margins = 4000, 0, []
     for s in steps:
@@ -95,7 +66,7 @@ def test_thm7_conditional_expectation_at_each_step(loop):
 def test_thm7_on_average_over_runs(loop):
     # Tower rule: E[(h(x_hat_{k+1|k+1}) - alpha h(x_hat_{k|k})) 1{first row met at k}] >= 0,
     # since the indicator is G_k-measurable. Pooled over runs and steps, 3 standard errors.
-    _, _, h_bel, ok, _ = loop
+    h_bel, ok = loop.h_belief, loop.first_row_ok
     D = (h_bel[:, 1:] - ALPHA * h_bel[:, :-1]) * ok
     mean, se = D.mean(), D.std(ddof=1) / np.sqrt(D.size)
     assert mean >= -3.0 * se, (mean, se)
@@ -108,14 +79,13 @@ def test_thm7_on_average_over_runs(loop):
 @pytest.mark.slow
 @pytest.mark.parametrize("delta_C", [0.1, 0.2])
 def test_thm8_true_failure_rate_below_cantelli_union(loop, delta_C):
-    model, h_true, h_bel, _, steps = loop
+    h_true, h_bel = loop.h_true, loop.h_belief
     runs = h_true.shape[0]
     belief_exits = int(np.sum(np.any(h_bel < 0.0, axis=1)))
     # epsilon: 99.9 % Clopper-Pearson upper bound on P_u(K, x_hat_0) from the runs
     eps = float(beta.ppf(0.999, belief_exits + 1, runs - belief_exits)) if belief_exits < runs else 1.0
-    # sigma_h: the Poincare bound sqrt(lambda_max(Cov(p - o | G_k))), maximised over k (P_{k|k}
-    # does not depend on the data, so the recorded run's P's are every run's)
-    sigma_h = max(s.sigma_h for s in steps[: K + 1])
+    # sigma_h: the Poincare bound sqrt(lambda_max(Cov(p - o | G_k))), maximised over all steps
+    sigma_h = loop.sigma_h
     bound = cantelli_union_bound(eps, K, sigma_h, delta_C)
     failures = float(np.mean(np.any(h_true <= -delta_C, axis=1)))
     print(f"\nThm. 8 (delta_C = {delta_C}): belief exits {belief_exits}/{runs}, eps = {eps:.3f}, "
@@ -137,7 +107,7 @@ def test_sigma_h_bounds_the_conditional_std_of_h():
 
 
 def test_model_mismatch_and_missing_measurement():
-    model = _model()
+    model = MODEL
     with pytest.raises(InputError, match="robot block"):
         _controller(model, dt=0.1)
     ctl = _controller(model)
