@@ -114,3 +114,18 @@ def test_model_mismatch_and_missing_measurement():
     s = ctl.step(None, 0.0, GOAL)  # no measurement: plan on the prior
     assert not s.measured and np.allclose(s.x_hat, X0)
     assert s.as_dict()["status"] in ("solved", "slack", "failed")
+
+
+def test_risk_monitor_rides_along():
+    from go2_safety.theory.risk import RiskMonitor
+
+    cfg = ControllerConfig(kind="mpc-dcbf", horizon=N, dt=DT, alpha=ALPHA, v_max=1.5)
+    mon = RiskMonitor(alpha=ALPHA, h_max=2.0, delta_F=0.05, sigma_F=0.02, horizon=20)
+    ctl = SupMario(make_planner(cfg), MODEL, X0, P0, radius=R_OBS, risk=mon)
+    y = MODEL.C @ X0
+    first = ctl.step(y, 0.0, GOAL)
+    second = ctl.step(y, DT, GOAL)
+    assert first.risk.k == 0 and second.risk.k == 1
+    # the monitor saw the plan's h(xi_1) and compares it with the next belief h
+    assert second.risk.deviation == pytest.approx(first.h_pred_next - second.h_belief)
+    assert second.as_dict()["risk"]["horizon"] == 20

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from go2_safety.errors import InputError
+from go2_safety.planning.constraints import MovingDisk
 from go2_safety.theory.kalman import KalmanFilter, LinearGaussianModel
 from go2_safety.theory.risk import RiskEstimate, RiskMonitor
 
@@ -140,8 +141,6 @@ class SupMario:
 
     def safety_function(self, t: float) -> Any:
         """h(p, t') = ||p - (o_hat + v_hat (t' - t))|| - r from the current belief."""
-        from go2_safety.planning.constraints import MovingDisk
-
         x = self.filter.x
         return MovingDisk(center=x[DIM : 2 * DIM], velocity=x[2 * DIM :], radius=self.radius, t0=t)
 

@@ -1,4 +1,4 @@
-"""``go2-safety paper fig2``: the JSON format of the issue and values checked by hand."""
+"""The theory CLI: `paper fig2` (the JSON format of the issue, values checked by hand) and `bench theory`."""
 
 from __future__ import annotations
 
