@@ -179,3 +179,17 @@ def test_channels_catalogue(tmp_path):
     chans = RecordingReader(path).channels()
     assert chans["/h"].schema_name == "foxglove.Grid" and chans["/h"].count == 10
     assert json.loads(json.dumps({t: c.encoding for t, c in chans.items()}))["/cmd"] == "json"
+
+
+def test_recorder_from_config(tmp_path):
+    from go2_safety.config import RecordingConfig
+
+    cfg = RecordingConfig(out_dir=str(tmp_path / "rec"), chunk_size=4096, compression="lz4")
+    with Recorder.from_config(cfg, "run.mcap") as rec:
+        for k in range(50):
+            rec.write_image("/camera/image", k / 60, bytes(1000))
+    with open(tmp_path / "rec" / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert {ci.compression for ci in summary.chunk_indexes} == {"lz4"}
+    assert all(ci.uncompressed_size <= 4096 + 1100 for ci in summary.chunk_indexes)  # one message past the limit
+    assert len(list(read_messages(tmp_path / "rec" / "run.mcap"))) == 50

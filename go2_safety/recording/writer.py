@@ -31,6 +31,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import register_schema
 
 from go2_safety import __version__
+from go2_safety.config.recording import RecordingConfig
 from go2_safety.errors import InputError, RecordingError
 from go2_safety.recording import messages as m
 
@@ -59,6 +60,11 @@ class Recorder:
         self._closed = False
         if metadata:
             self._writer.add_metadata("go2_safety", {str(k): str(v) for k, v in metadata.items()})
+
+    @classmethod
+    def from_config(cls, cfg: RecordingConfig, name: str, metadata: dict[str, str] | None = None) -> "Recorder":
+        """A recorder writing ``cfg.out_dir / name`` with the configured chunk size and compression."""
+        return cls(Path(cfg.out_dir) / name, cfg.chunk_size, cfg.compression, metadata)
 
     # --- channels --------------------------------------------------------------------
     def _channel(self, topic: str, schema_name: str, encoding: str, register: Callable[[], int]) -> int:
