@@ -193,3 +193,26 @@ def test_recorder_from_config(tmp_path):
     assert {ci.compression for ci in summary.chunk_indexes} == {"lz4"}
     assert all(ci.uncompressed_size <= 4096 + 1100 for ci in summary.chunk_indexes)  # one message past the limit
     assert len(list(read_messages(tmp_path / "rec" / "run.mcap"))) == 50
+
+
+def test_json_pose_and_interleaved_grid_from_other_tools():
+    import base64
+
+    # PoseInFrame in Foxglove's JSON form
+    pose = {"timestamp": {"sec": 1, "nsec": 0}, "frame_id": "world",
+            "pose": {"position": {"x": 1.0, "y": 2.0, "z": 0.0},
+                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(0.25), "w": math.cos(0.25)}}}
+    assert pose_to_xyyaw(pose) == pytest.approx((1.0, 2.0, 0.5), abs=1e-12)
+    # a JSON grid: one uint16 field at offset 2 of a 4-byte cell, rows padded to 10 bytes (layout by hand)
+    rows_bottom_up = [[7, 8], [9, 10]]
+    data = b""
+    for row in rows_bottom_up:
+        for v in row:
+            data += struct.pack("<HH", 0xFFFF, v)
+        data += b"\x00\x00"  # padding
+    msg = {"column_count": 2, "row_stride": 10, "cell_stride": 4, "cell_size": {"x": 0.05, "y": 0.05},
+           "pose": {"position": {"x": -1.0, "y": 0.5, "z": 0.0}},
+           "fields": [{"name": "occ", "offset": 2, "type": "UINT16"}], "data": base64.b64encode(data).decode()}
+    arr, origin, res = grid_to_array(msg)
+    assert arr.tolist() == [[9, 10], [7, 8]] and arr.dtype == np.uint16
+    assert origin == (-1.0, 0.5) and res == 0.05

@@ -281,24 +281,40 @@ def decode_image(topic: str, schema_name: str, msg: Any) -> np.ndarray:
     raise RecordingError(f"channel {topic!r} has schema {schema_name!r}, expected one of {IMAGE_SCHEMAS}")
 
 
-def grid_to_array(msg: Grid) -> tuple[np.ndarray, tuple[float, float], float]:
-    """foxglove.Grid (single field) -> (array (rows, cols) with row 0 = largest y, origin (x, y) [m], resolution [m])."""
-    if len(msg.fields) != 1:
-        raise RecordingError(f"grid has {len(msg.fields)} fields; only single-field grids are supported")
-    dtype = _GRID_DTYPES.get(msg.fields[0].type)
+def _get(msg: Any, *path: str, default: Any = 0) -> Any:
+    for name in path:
+        msg = _field(msg, name)
+        if msg is None:
+            return default
+    return msg
+
+
+def grid_to_array(msg: Any) -> tuple[np.ndarray, tuple[float, float], float]:
+    """foxglove.Grid (protobuf or JSON, single field) -> (array (rows, cols), row 0 = largest y; origin (x, y) [m]; cell size [m])."""
+    fields = list(_get(msg, "fields", default=[]))
+    if len(fields) != 1:
+        raise RecordingError(f"grid has {len(fields)} fields; only single-field grids are supported")
+    kind = _get(fields[0], "type")
+    kind = PackedElementField.NumericType.Value(kind) if isinstance(kind, str) else int(kind)
+    dtype = _GRID_DTYPES.get(kind)
     if dtype is None:
-        raise RecordingError(f"grid field type {msg.fields[0].type} is not supported")
-    cols = msg.column_count
-    rows = len(msg.data) // max(msg.row_stride, 1)
-    raw = np.frombuffer(msg.data, np.uint8)[: rows * msg.row_stride].reshape(rows, msg.row_stride)
-    arr = raw[:, msg.fields[0].offset: msg.fields[0].offset + cols * msg.cell_stride]
-    arr = arr.reshape(rows, cols, msg.cell_stride)[..., : dtype.itemsize].copy().view(dtype.newbyteorder("<"))
-    arr = arr.reshape(rows, cols).astype(dtype)[::-1].copy()
-    return arr, (msg.pose.position.x, msg.pose.position.y), msg.cell_size.x
+        raise RecordingError(f"grid field type {kind} is not supported")
+    data = _bytes(_get(msg, "data", default=b""))
+    cols, row_stride, cell_stride = int(_get(msg, "column_count")), int(_get(msg, "row_stride")), int(_get(msg, "cell_stride"))
+    offset = int(_get(fields[0], "offset"))
+    if cols <= 0 or cell_stride < offset + dtype.itemsize or row_stride < cols * cell_stride:
+        raise RecordingError(f"grid layout is inconsistent: {cols} columns, cell stride {cell_stride}, row stride {row_stride}")
+    rows = len(data) // row_stride
+    raw = np.frombuffer(data, np.uint8)[: rows * row_stride].reshape(rows, row_stride)
+    cells = raw[:, : cols * cell_stride].reshape(rows, cols, cell_stride)[..., offset: offset + dtype.itemsize]
+    arr = np.ascontiguousarray(cells).view(dtype.newbyteorder("<")).reshape(rows, cols).astype(dtype)
+    origin = (float(_get(msg, "pose", "position", "x")), float(_get(msg, "pose", "position", "y")))
+    return arr[::-1].copy(), origin, float(_get(msg, "cell_size", "x"))
 
 
-def pose_to_xyyaw(msg: PoseInFrame) -> tuple[float, float, float]:
-    """foxglove.PoseInFrame -> (x [m], y [m], yaw [rad]) (yaw from the quaternion's rotation about z)."""
-    q = msg.pose.orientation
-    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-    return msg.pose.position.x, msg.pose.position.y, yaw
+def pose_to_xyyaw(msg: Any) -> tuple[float, float, float]:
+    """foxglove.PoseInFrame (protobuf or JSON) -> (x [m], y [m], yaw [rad]) (yaw: the quaternion's rotation about z)."""
+    qx, qy, qz = (float(_get(msg, "pose", "orientation", k)) for k in ("x", "y", "z"))
+    qw = float(_get(msg, "pose", "orientation", "w", default=1.0))
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return float(_get(msg, "pose", "position", "x")), float(_get(msg, "pose", "position", "y")), yaw
