@@ -20,8 +20,8 @@ import numpy as np
 from go2_safety.config import Config
 from go2_safety.recording import Box, Polyline, Recorder, Sphere
 
-COMMAND_SCHEMA = "go2_safety.Command"
-DIAGNOSTICS_SCHEMA = "go2_safety.PlannerDiagnostics"
+COMMAND_SCHEMA = "go2_safety.PlannerCommand"  # world-frame planner output (the wire carries body-frame Moves)
+DIAGNOSTICS_SCHEMA = "go2_safety.PlannerDiagnostics"  # see go2_safety.recording.messages
 
 
 class AnnotatedRecorder:
@@ -70,6 +70,7 @@ class AnnotatedRecorder:
                                                     "status": cmd.status}, COMMAND_SCHEMA)
         self.write_json("/planner/diagnostics", stamp, {
             "stamp": stamp, "controller": self.controller, "alpha": self.alpha, "h": _finite(cmd.h),
+            "solve_time_s": cmd.timings_ms.get("planner", 0.0) * 1e-3,
             "slack": cmd.slack, "status": cmd.status, "detail": cmd.detail,
             "timings_ms": {k: round(v, 4) for k, v in cmd.timings_ms.items()},
         }, DIAGNOSTICS_SCHEMA)

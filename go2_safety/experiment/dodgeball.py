@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from go2_safety.config import Config
+from go2_safety.errors import BridgeError
 from go2_safety.experiment.annotations import AnnotatedRecorder
 from go2_safety.experiment.outcome import check_truth
 from go2_safety.experiment.pipeline import Pipeline
@@ -125,11 +126,12 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         if mcap_path is not None:
             recorder = stack.enter_context(AnnotatedRecorder(mcap_path, config, controller, {
                 "scenario": scenario.model_dump_json(), "trial_seed": str(trial_seed)}))
-        lock = Lockstep(link, sim, clock)
+        lock = Lockstep(link, sim, clock, timeout=2.0)
         lock.wait_connected()
         first = renderer.render(world.state())
         pipeline = Pipeline(with_operator_prompts(config, first.truth), controller)
         link_lost = False
+        lost: list[str] = []
         snapshot_every = max(1, int(round(0.25 * fps)))
         for k in range(n_frames):
             t = k * dt
@@ -149,10 +151,21 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
                 if recorder is not None:
                     recorder.frame(t, frame.jpeg, pose, cmd, pipeline)
             reason = link.stop_reason
-            if reason is not None and reason.kind in ("lost_peer",) and not link_lost:
+            if reason is not None and reason.kind == "lost_peer" and not link_lost:
                 link_lost = True
                 log.warning("trial %s/%d: link lost at t = %.2f s: %s", controller, trial_seed, t, reason)
-            lock.step(dt, deliver=not link_lost)
+            t_before = clock.now()
+            try:
+                lock.step(dt, deliver=not link_lost)
+            except BridgeError as err:
+                # The wire broke mid-step: the robot keeps its last Move for its hold time, then stops
+                # by itself; the trial goes on without delivery so that this is observed and recorded.
+                link_lost = True
+                lost.append(f"{t:.3f}s link: {err}")
+                log.warning("trial %s/%d: %s", controller, trial_seed, err)
+                if clock.now() == t_before:
+                    clock.advance(dt)
+                    sim.advance(dt)
             ball = state.ball_position[:2]
             truth = check_truth(t - scenario.release_time, (tr.x, tr.y, tr.yaw), ball, scenario.ball.radius,
                                 L, W, scenario.safe_region)
@@ -168,11 +181,12 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
                                        (tr.x, tr.y, tr.yaw), tuple(ball)))
             if recorder is not None:
                 recorder.write_json("/truth/ground_truth", t, {
-                    "stamp": t, "robot": [tr.x, tr.y, tr.yaw], "robot_velocity": [tr.vx, tr.vy],
-                    "ball": [float(v) for v in state.ball_position], "ball_phase": state.ball_phase,
-                    "clearance_m": truth.ball_clearance, "wall_margin_m": truth.region_margin}, "go2_safety.GroundTruth")
+                    "stamp": t, "robot_pose": [tr.x, tr.y, tr.yaw], "robot_velocity": [tr.vx, tr.vy, tr.yaw_rate],
+                    "ball_position": state.ball_position.tolist(), "ball_velocity": state.ball_velocity.tolist(),
+                    "ball_phase": state.ball_phase, "ball_robot_clearance": truth.ball_clearance,
+                    "wall_margin": truth.region_margin}, "go2_safety.GroundTruth")
         end = sim.truth()
-        faults = [f"{t:.3f}s {r.kind}: {r.detail}" for t, r in link.faults]
+        faults = [f"{t:.3f}s {r.kind}: {r}" for t, r in link.faults] + lost
         if recorder is not None:
             for line in faults:
                 recorder.write_json("/bridge/faults", end.t, {"fault": line}, "go2_safety.BridgeFault")
