@@ -90,6 +90,15 @@ def _run(args: argparse.Namespace) -> int:
     return run_live(cfg, controller=args.controller, assume_yes=args.yes, duration_s=args.duration)
 
 
+def _node(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.nodes import run_perception_node, run_planner_node
+
+    cfg = load_config(args.config)
+    if args.node_command == "perception":
+        return run_perception_node(cfg, args.prefix, args.duration)
+    return run_planner_node(cfg, args.controller, args.prefix, args.duration)
+
+
 def _bench(args: argparse.Namespace) -> int:
     from go2_safety.experiment.bench import bench_pipeline
 
@@ -127,6 +136,15 @@ def register(reg) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default=None)
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     p.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+
+    for name, help_ in (("perception", "camera frames -> perception messages on Zenoh (camera workstation)"),
+                        ("planner", "perception messages on Zenoh -> planner -> Go2 bridge (robot computer)")):
+        p = reg.group_command("node", name, help_, _node)
+        p.add_argument("--config", required=True)
+        p.add_argument("--prefix", default="go2_safety", help="key-expression prefix of the pipeline messages")
+        p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+        if name == "planner":
+            p.add_argument("--controller", choices=CONTROLLERS, default=None)
 
     p = reg.bench("pipeline", "per-stage and end-to-end frame -> command latency on a shipped recording", _bench)
     p.add_argument("--recording", default=DEFAULT_RECORDING)

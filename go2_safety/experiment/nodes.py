@@ -150,3 +150,71 @@ class PlannerNode:
         cmd = self.stage.step(msg, (state.x, state.y, state.yaw), now, dict(msg.timings_ms))
         self.link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=now)
         return cmd
+
+
+class _StateWatcher:
+    """The newest robot pose from the Go2 state key (for the perception node's robot mask)."""
+
+    def __init__(self, session, key: str) -> None:
+        from bridge.codec import RobotState, WireError, decode_state
+
+        self._decode, self._state_cls, self._err = decode_state, RobotState, WireError
+        self.pose: tuple[float, float, float] | None = None
+        self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        try:
+            s = self._state_cls.from_msg(self._decode(sample.payload.to_bytes()))
+        except self._err:
+            return
+        self.pose = (s.x, s.y, s.yaw)
+
+
+def run_perception_node(config: Config, prefix: str = DEFAULT_PREFIX, duration_s: float | None = None) -> int:
+    """Frames from ``camera.source`` -> ``<prefix>/perception`` until the source ends or ``duration_s``."""
+    import time
+
+    from bridge.transport import open_session, resolve_keys, session_config
+    from perception.sources import open_source
+
+    session = open_session(session_config(config.bridge))
+    source = open_source(config)
+    node = PerceptionNode(config, session, prefix)
+    watcher = _StateWatcher(session, resolve_keys(config.bridge).state)
+    t_end = None if duration_s is None else time.monotonic() + duration_s
+    n = 0
+    try:
+        for raw in source:
+            node.step(raw.stamp, raw.payload, watcher.pose, raw.received)
+            n += 1
+            if t_end is not None and time.monotonic() > t_end:
+                break
+    finally:
+        source.close()
+        session.close()
+    log.info("perception node: %d frames published on %s", n, node.key)
+    return 0
+
+
+def run_planner_node(config: Config, controller: str | None = None, prefix: str = DEFAULT_PREFIX,
+                     duration_s: float | None = None) -> int:
+    """``<prefix>/perception`` -> planner -> Go2Link (streaming thread, watchdog) until Ctrl-C / ``duration_s``."""
+    import time
+
+    from bridge import Go2Link
+
+    with Go2Link(config.bridge) as link:
+        link.install_signal_handlers()
+        link.start()
+        node = PlannerNode(config, link.session, link, controller, prefix)
+        t_end = None if duration_s is None else time.monotonic() + duration_s
+        try:
+            while t_end is None or time.monotonic() < t_end:
+                n = node.received
+                node.wait_received(n + 1, 0.05)
+                node.step(link.clock.now())
+        except KeyboardInterrupt:
+            log.warning("planner node interrupted: stopping the robot")
+        finally:
+            link.stop("planner node ended")
+    return 0
