@@ -1,0 +1,110 @@
+"""``go2-safety bench poisson``: the issue's timing case.
+
+Scene: the default 3.6 m arena (walls outside ``safe_region``) with three round obstacles
+(radii 0.12-0.2 m, 1-1.1 m/s), buffered by the Go2 yaw-conservative footprint, K+1 = 11
+slices at dt = 0.1 s. The previous frame had every obstacle 0.1 m back along its motion
+(one 60 fps frame at 6 m/s); its solution warm-starts the timed solve. ``grid_240`` is the
+same arena at 0.015 m (240 x 240 cells).
+
+Timed: the batched Poisson solve of all 11 slices (forcing and masks prepared beforehand;
+their cost is reported separately as ``setup_ms``). The reference is the scipy sparse
+direct solve of the same 11 slices in the same run.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+
+import numpy as np
+
+from go2_safety.config import ArenaConfig, FootprintConfig, PoissonConfig
+from poisson_h.builder import SafetyFieldBuilder
+from poisson_h.direct import solve_direct
+from poisson_h.geometry import GridGeometry
+
+#: (x, y, radius, vx, vy) of the three obstacles [m, m, m, m/s, m/s]
+OBSTACLES = ((1.0, 1.2, 0.15, 1.0, 0.5), (2.6, 2.0, 0.2, -1.0, 0.0), (1.8, 2.9, 0.12, 0.3, -1.0))
+FRAME_SHIFT = 6.0 / 60.0  #: obstacle displacement between two frames [m]
+
+
+def bench_scene(resolution: float, shift: float = 0.0) -> tuple[GridGeometry, np.ndarray, list[np.ndarray], np.ndarray]:
+    """(geometry, static walls, obstacle layers, velocities) with obstacles moved ``shift`` m along v."""
+    arena = ArenaConfig(resolution=resolution)
+    geometry = GridGeometry.from_arena(arena)
+    x, y = geometry.cell_centers()
+    xmin, ymin, xmax, ymax = arena.safe_region
+    walls = (x < xmin) | (x > xmax) | (y < ymin) | (y > ymax)
+    layers, vel = [], []
+    for cx, cy, rad, vx, vy in OBSTACLES:
+        d = np.array([vx, vy]) / np.hypot(vx, vy) * shift
+        layers.append(np.hypot(x - cx - d[0], y - cy - d[1]) <= rad)
+        vel.append((vx, vy))
+    return geometry, walls, layers, np.asarray(vel)
+
+
+def _median_ms(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(times)
+
+
+def bench_case(resolution: float, repeats: int, ref_repeats: int) -> dict[str, float | int]:
+    cfg = PoissonConfig()
+    geometry, walls, prev_layers, vel = bench_scene(resolution, -FRAME_SHIFT)
+    _, _, layers, _ = bench_scene(resolution, 0.0)
+    builder = SafetyFieldBuilder(geometry, FootprintConfig(), cfg)
+    mg = builder.solver.fast
+    res = geometry.resolution
+    f_prev, d_prev = builder.solver.problem(builder.buffered_slices(walls, prev_layers, vel))
+    h_prev, _ = mg.solve(f_prev, d_prev, res, tol=cfg.tol, max_cycles=200)
+    t = time.perf_counter()
+    f, d = builder.solver.problem(builder.buffered_slices(walls, layers, vel))
+    setup_ms = 1e3 * (time.perf_counter() - t)
+
+    kw = dict(tol=cfg.tol, max_cycles=cfg.max_cycles)
+    mg.solve(f, d, res, x0=h_prev, **kw)  # warm-up (allocator, threads)
+    warm_ms = _median_ms(lambda: mg.solve(f, d, res, x0=h_prev, **kw), repeats)
+    cold_ms = _median_ms(lambda: mg.solve(f, d, res, **kw), repeats)
+    h_ref = None
+
+    def ref() -> None:
+        nonlocal h_ref
+        h_ref = solve_direct(f, d, res)
+
+    ref_ms = _median_ms(ref, ref_repeats)
+    h_warm, info_warm = mg.solve(f, d, res, x0=h_prev, **kw)
+    h_cold, info_cold = mg.solve(f, d, res, **kw)
+    scale = np.abs(h_ref).max(axis=(1, 2), keepdims=True)
+    err = max(float((np.abs(h_warm - h_ref) / scale).max()), float((np.abs(h_cold - h_ref) / scale).max()))
+    return {
+        "fast_warm_median_ms": round(warm_ms, 3),
+        "fast_cold_median_ms": round(cold_ms, 3),
+        "reference_median_ms": round(ref_ms, 3),
+        "max_rel_err": float(f"{err:.3e}"),
+        "speedup_warm": round(ref_ms / warm_ms, 1),
+        "warm_cycles": info_warm.cycles,
+        "cold_cycles": info_cold.cycles,
+        "residual_warm": float(f"{info_warm.residual:.3e}"),
+        "setup_ms": round(setup_ms, 3),
+        "grid": list(geometry.shape),
+        "slices": int(f.shape[0]),
+        "resolution_m": res,
+    }
+
+
+def run_bench(repeats: int = 15) -> dict[str, object]:
+    """The issue's benchmark: 120 x 120 at 0.03 m, and ``grid_240`` at 0.015 m."""
+    import numba
+
+    result: dict[str, object] = dict(bench_case(0.03, repeats, 3))
+    result["grid_240"] = bench_case(0.015, max(3, repeats // 3), 1)
+    result["solver"] = "multigrid-preconditioned CG (V(1,1) red-black GS + boundary smoothing), numba float64"
+    result["device"] = "cpu"
+    result["threads"] = numba.get_num_threads()
+    result["cpu_count"] = os.cpu_count()
+    return result

@@ -1,0 +1,161 @@
+"""``SafetyFieldBuilder``: occupancy + obstacle velocities -> time-varying ``SafetyField``.
+
+Each :meth:`SafetyFieldBuilder.step`:
+
+1. buffers the static grid and each dynamic layer by the footprint (once each, at t0);
+2. advects each buffered dynamic layer to ``t_k = t0 + k*dt`` (k = 0..K) by ``v * k * dt``
+   (a sub-cell shift marks every cell the shifted layer overlaps, so it errs towards
+   occupied; cells shifted off the grid are dropped). Buffering commutes with translation,
+   so buffering once before advecting equals advecting then buffering;
+3. solves all K+1 slices in one batch, warm-started from the previous step's slices;
+4. returns a :class:`SafetyField` and records :attr:`last_diagnostics`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from go2_safety.config.arena import FootprintConfig
+from go2_safety.config.poisson import PoissonConfig
+from go2_safety.errors import InputError
+from poisson_h.field import SafetyField
+from poisson_h.footprint import buffer_by_config
+from poisson_h.geometry import GridGeometry, check_occupancy
+from poisson_h.problem import PoissonSolver
+
+
+@dataclass(frozen=True)
+class BuildDiagnostics:
+    """What one builder step did."""
+
+    residual: float  #: final relative residual of the solve [-]
+    cycles: int  #: V-cycles (0 for the direct solver)
+    solve_s: float  #: wall time of the Poisson solve [s]
+    setup_s: float  #: wall time of buffering, advection and forcing [s]
+    converged: bool
+    warm: bool  #: the solve was warm-started
+
+
+def shift_layer(layer: NDArray[np.bool_], shift_xy: tuple[float, float], resolution: float) -> NDArray[np.bool_]:
+    """Translate a bool grid (rows, cols) by a world displacement (dx, dy) [m].
+
+    A cell is occupied after the shift if the shifted layer overlaps it at all (bilinear
+    weights > 0); integer-cell shifts are exact. Cells moved off the grid are dropped.
+    """
+    dc = shift_xy[0] / resolution
+    dr = -shift_xy[1] / resolution  # rows run along -y
+    if abs(dc - round(dc)) < 1e-9 and abs(dr - round(dr)) < 1e-9:
+        out = np.zeros_like(layer)
+        r, c = int(round(dr)), int(round(dc))
+        rows, cols = layer.shape
+        src = layer[max(0, -r) : rows - max(0, r), max(0, -c) : cols - max(0, c)]
+        out[max(0, r) : max(0, r) + src.shape[0], max(0, c) : max(0, c) + src.shape[1]] = src
+        return out
+    m = np.float32([[1.0, 0.0, dc], [0.0, 1.0, dr]])
+    moved = cv2.warpAffine(layer.astype(np.float32), m, (layer.shape[1], layer.shape[0]), flags=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    return moved > 1e-4
+
+
+class SafetyFieldBuilder:
+    """Stateful occupancy -> SafetyField stage (one :meth:`step` per perception frame).
+
+    Args:
+        geometry: the grid.
+        footprint: robot footprint used to buffer the inputs; None = inputs are already buffered.
+        poisson: solver, forcing, number of slices (``slices`` = K+1) and ``slice_dt``.
+    """
+
+    def __init__(self, geometry: GridGeometry, footprint: FootprintConfig | None, poisson: PoissonConfig) -> None:
+        self.geometry = geometry
+        self.footprint = footprint
+        self.poisson = poisson
+        self.solver = PoissonSolver(poisson, geometry.resolution)
+        self._previous: NDArray[np.float64] | None = None
+        self._static_key: tuple[bytes, ...] | None = None
+        self._static_buffered: NDArray[np.bool_] | None = None
+        self.last_diagnostics: BuildDiagnostics | None = None
+
+    def reset(self) -> None:
+        """Forget the warm start (e.g. after a scene change)."""
+        self._previous = None
+
+    def _buffer(self, occ: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        if self.footprint is None:
+            return occ
+        return buffer_by_config(occ, self.geometry.resolution, self.footprint)
+
+    def buffered_slices(
+        self, static_occupancy: NDArray[np.bool_], dynamic_layers: Sequence[NDArray[np.bool_]], velocities: ArrayLike
+    ) -> NDArray[np.bool_]:
+        """Buffered, advected occupancy of every slice, shape (K+1, rows, cols)."""
+        shape = self.geometry.shape
+        static = check_occupancy(static_occupancy, shape, "static_occupancy")
+        layers = [check_occupancy(layer, shape, f"dynamic_layers[{i}]") for i, layer in enumerate(dynamic_layers)]
+        vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2) if len(layers) else np.zeros((0, 2))
+        if vel.shape != (len(layers), 2):
+            raise InputError(f"velocities must be ({len(layers)}, 2) m/s, one per dynamic layer, got {np.shape(velocities)}")
+        if not np.isfinite(vel).all():
+            raise InputError("velocities hold NaN or inf: the obstacle velocity estimate failed (stop and re-estimate)")
+        key = (static.tobytes(),)
+        if self._static_buffered is None or key != self._static_key:
+            self._static_buffered, self._static_key = self._buffer(static), key
+        n = self.poisson.slices
+        out = np.repeat(self._static_buffered[None], n, axis=0)
+        for layer, v in zip(layers, vel):
+            buf = self._buffer(layer)
+            for k in range(n):
+                out[k] |= shift_layer(buf, (v[0] * k * self.poisson.slice_dt, v[1] * k * self.poisson.slice_dt),
+                                      self.geometry.resolution)
+        return out
+
+    def step(
+        self,
+        static_occupancy: NDArray[np.bool_],
+        dynamic_layers: Sequence[NDArray[np.bool_]],
+        velocities: ArrayLike,
+        t0: float,
+    ) -> SafetyField:
+        """Buffer, advect, solve; return the field with slices at t0 + k*slice_dt.
+
+        Args:
+            static_occupancy: (rows, cols) bool, True = occupied, not yet buffered.
+            dynamic_layers: one (rows, cols) bool mask per moving obstacle, not yet buffered.
+            velocities: (n, 2) world-frame obstacle velocities [m/s].
+            t0: time of the occupancy [s].
+        """
+        start = time.perf_counter()
+        slices = self.buffered_slices(static_occupancy, dynamic_layers, velocities)
+        return self._solve(slices, t0, start)
+
+    def step_buffered(self, buffered: NDArray[np.bool_], t0: float) -> SafetyField:
+        """Solve already-buffered slices (K+1, rows, cols) or one grid (rows, cols) (True = occupied)."""
+        start = time.perf_counter()
+        arr = np.asarray(buffered)
+        if arr.ndim == 2:
+            arr = arr[None]
+        if arr.ndim != 3:
+            raise InputError(f"buffered must be (K+1, rows, cols) or (rows, cols), got shape {arr.shape}")
+        for k in range(arr.shape[0]):
+            check_occupancy(arr[k], self.geometry.shape, f"buffered[{k}]")
+        return self._solve(arr, t0, start)
+
+    def _solve(self, slices: NDArray[np.bool_], t0: float, start: float) -> SafetyField:
+        if not np.isfinite(t0):
+            raise InputError(f"t0 must be a finite time in seconds, got {t0}")
+        f, dirichlet = self.solver.problem(slices)
+        setup = time.perf_counter() - start
+        warm = self._previous is not None and self._previous.shape == f.shape
+        h, info = self.solver.solve(f, dirichlet, self._previous if warm else None)
+        self._previous = h
+        self.last_diagnostics = BuildDiagnostics(
+            residual=info.residual, cycles=info.cycles, solve_s=info.seconds, setup_s=setup,
+            converged=info.converged, warm=warm,
+        )
+        return SafetyField(h, self.geometry, t0, self.poisson.slice_dt)

@@ -1,0 +1,76 @@
+"""CLI: ``go2-safety grid-to-h`` and ``go2-safety bench poisson``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+
+from go2_safety.config.arena import FootprintConfig
+from go2_safety.config.poisson import PoissonConfig
+from go2_safety.errors import InputError
+
+log = logging.getLogger(__name__)
+
+
+def parse_footprint(text: str) -> FootprintConfig | None:
+    """'none' -> None, 'go2' -> defaults, 'L,W,m,p' -> a superellipse (yaw-conservative)."""
+    if text == "none":
+        return None
+    if text == "go2":
+        return FootprintConfig()
+    parts = text.split(",")
+    try:
+        length, width, margin, exponent = (float(p) for p in parts)
+    except ValueError:
+        raise InputError(f"--footprint must be none, go2 or L,W,m,p (metres, metres, -, -), got {text!r}") from None
+    try:
+        return FootprintConfig(length=length, width=width, margin=margin, exponent=exponent)
+    except ValueError as err:
+        raise InputError(f"--footprint {text!r}: {err}") from None
+
+
+def _grid_to_h(args: argparse.Namespace) -> int:
+    from poisson_h.geometry import GridGeometry, load_occupancy
+    from poisson_h.gridio import grid_to_h, plot_h, save_h
+
+    occ = load_occupancy(args.grid, threshold=args.threshold)
+    geometry = GridGeometry(origin=tuple(args.origin), resolution=args.resolution, shape=occ.shape)
+    footprint = parse_footprint(args.footprint)
+    cfg = PoissonConfig(forcing=args.forcing, solver=args.solver)
+    h, buffered, info = grid_to_h(occ, geometry, footprint, cfg)
+    out = save_h(args.out, h, geometry, info, cfg, args.footprint)
+    print(f"wrote {out}: h {h.shape}, max h {h.max():.3f} m, min h {h.min():.3f} m, "
+          f"solver {cfg.solver}, relative residual {info.residual:.1e}, {info.seconds * 1e3:.1f} ms")
+    if args.plot:
+        print(f"wrote {plot_h(args.plot, h, geometry, buffered)}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from poisson_h.bench import run_bench
+
+    result = run_bench(repeats=args.repeats)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key}: {value}")
+    return 0
+
+
+def register(reg) -> None:
+    p = reg.command("grid-to-h", "occupancy grid (PNG/NPY) -> Poisson safety function h (.npz)", _grid_to_h)
+    p.add_argument("grid", help="occupancy grid: .npy (nonzero = occupied) or image (dark = occupied)")
+    p.add_argument("--resolution", type=float, required=True, help="cell size [m]")
+    p.add_argument("--origin", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
+                   help="world position of the grid's lower-left corner [m]")
+    p.add_argument("--footprint", default="none",
+                   help="none (grid already buffered, default), go2, or L,W,m,p; buffering is yaw-conservative")
+    p.add_argument("--threshold", type=float, default=0.5, help="image pixels darker than this fraction are occupied")
+    p.add_argument("--forcing", choices=("average_flux", "guidance"), default="average_flux")
+    p.add_argument("--solver", choices=("fast", "direct"), default="fast")
+    p.add_argument("--out", required=True, help="output .npz (h, grad_x, grad_y, metadata)")
+    p.add_argument("--plot", default=None, help="also write a PNG of h")
+    b = reg.bench("poisson", "11 Poisson slices on 120x120 and 240x240 grids: fast vs direct", _bench)
+    b.add_argument("--repeats", type=int, default=15, help="timed repetitions per solver [-]")

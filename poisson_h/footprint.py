@@ -1,0 +1,107 @@
+"""Buffering an occupancy grid by the robot's superellipse footprint.
+
+The footprint is ``S = {(x, y): |x/a|^p + |y/b|^p <= 1}`` in the body frame (x forward),
+``a = m*L/2``, ``b = m*W/2`` (Go2: L = 0.74 m, W = 0.37 m, m = 1.35, p = 2). A robot whose
+centre is at ``c`` with yaw ``psi`` covers ``c + R(psi) S``; it touches an occupied cell iff
+``c`` lies in the cell dilated by ``R(psi) S`` (S is point-symmetric). Buffering therefore
+dilates the occupancy by ``R(psi) S``; afterwards the robot is treated as its centre point.
+
+Cells are squares, not points: a kernel offset is included when any point of the offset
+cell's square could meet the footprint (the offset is shrunk towards the origin by half a
+cell per axis before the superellipse test), so buffering errs towards occupied.
+
+Yaw-conservative default: the single-integrator planner does not control yaw, so by default
+the grid is dilated by the union of ``R(psi) S`` over every ``psi``, which is the disk of
+radius ``r_max = max_{s in S} |s|`` (``= a`` for p <= 2, larger for p > 2 where the corners
+bulge). Any yaw of the real robot is then safe.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from go2_safety.config.arena import FootprintConfig
+from go2_safety.errors import InputError
+from poisson_h.geometry import check_occupancy
+
+
+def semi_axes(footprint: FootprintConfig) -> tuple[float, float]:
+    """(a, b) = (m*L/2, m*W/2) [m]."""
+    return footprint.margin * footprint.length / 2.0, footprint.margin * footprint.width / 2.0
+
+
+def max_radius(footprint: FootprintConfig) -> float:
+    """Largest distance from the centre to a footprint point [m] (radius of the yaw-swept disk)."""
+    a, b = semi_axes(footprint)
+    p = footprint.exponent
+    th = np.linspace(0.0, np.pi / 2.0, 20001)
+    c, s = np.cos(th), np.sin(th)
+    # boundary point along direction (c, s): t with (t c / a)^p + (t s / b)^p = 1
+    t = ((c / a) ** p + (s / b) ** p) ** (-1.0 / p)
+    return float(t.max())
+
+
+def footprint_kernel(footprint: FootprintConfig, resolution: float, yaw: float | None = None) -> NDArray[np.uint8]:
+    """Dilation kernel (2n+1, 2n+1) uint8, rows = -y as in the grid, 1 where the footprint reaches.
+
+    Args:
+        footprint: the superellipse.
+        resolution: cell size [m].
+        yaw: body yaw [rad]; None = the yaw-conservative disk (every yaw).
+    """
+    if not resolution > 0:
+        raise InputError(f"resolution must be > 0 m/cell, got {resolution}")
+    a, b = semi_axes(footprint)
+    r_max = max_radius(footprint)
+    n = int(np.ceil(r_max / resolution + 0.5))
+    off = np.arange(-n, n + 1) * resolution
+    dx, dy = np.meshgrid(off, -off)  # row offset i -> dy = -i * resolution
+    sx = np.sign(dx) * np.maximum(np.abs(dx) - resolution / 2.0, 0.0)
+    sy = np.sign(dy) * np.maximum(np.abs(dy) - resolution / 2.0, 0.0)
+    if yaw is None:
+        inside = np.hypot(sx, sy) <= r_max
+    else:
+        c, s = np.cos(yaw), np.sin(yaw)
+        bx = c * sx + s * sy  # world offset -> body frame: R(-yaw)
+        by = -s * sx + c * sy
+        p = footprint.exponent
+        inside = np.abs(bx / a) ** p + np.abs(by / b) ** p <= 1.0
+    return inside.astype(np.uint8)
+
+
+def buffer_occupancy(
+    occupancy: NDArray[np.bool_], resolution: float, footprint: FootprintConfig | None, yaw: float | None = None
+) -> NDArray[np.bool_]:
+    """Dilate a bool occupancy grid (rows, cols) by the footprint; ``footprint=None`` copies it.
+
+    Cells outside the grid are not treated as occupied here (the grid border is a Dirichlet
+    boundary of the Poisson problem anyway).
+    """
+    occ = check_occupancy(occupancy)
+    if footprint is None:
+        return occ.copy()
+    kernel = footprint_kernel(footprint, resolution, yaw)
+    out = cv2.dilate(occ.astype(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.astype(bool)
+
+
+def buffer_yaw_stack(
+    occupancy: NDArray[np.bool_], resolution: float, footprint: FootprintConfig, n_yaw: int | None = None
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Buffered grids for ``n_yaw`` yaws ``psi_k = k*pi/n_yaw`` (S is symmetric: period pi).
+
+    Returns:
+        (grids (n_yaw, rows, cols) bool, yaws (n_yaw,) [rad]).
+    """
+    n = footprint.yaw_slices if n_yaw is None else int(n_yaw)
+    if n < 1:
+        raise InputError(f"n_yaw must be >= 1, got {n}")
+    yaws = np.arange(n) * np.pi / n
+    return np.stack([buffer_occupancy(occupancy, resolution, footprint, float(y)) for y in yaws]), yaws
+
+
+def buffer_by_config(occupancy: NDArray[np.bool_], resolution: float, footprint: FootprintConfig) -> NDArray[np.bool_]:
+    """The buffering the config asks for: the yaw-conservative disk, or yaw 0 when not."""
+    return buffer_occupancy(occupancy, resolution, footprint, None if footprint.yaw_conservative else 0.0)

@@ -1,0 +1,149 @@
+"""Dirichlet boundary and right-hand side f of the Poisson problem Laplacian(h) = f.
+
+Given a buffered occupancy grid (True = occupied, shape (rows, cols)):
+
+* Dirichlet cells (h fixed): free cells 8-adjacent to an occupied cell (the "boundary
+  cells", h = 0) and every cell of the grid border (h = 0). All other cells, free or
+  occupied, are unknowns.
+* Average-flux forcing (default): on each 8-connected free component F,
+  ``f = -dh0 * L(F) / A(F)``; on each 8-connected obstacle component O,
+  ``f = +dh0 * L(O) / A(O)``. A is the cell count times r^2; L is the Euclidean length of
+  the component's contours (outer and holes), traced through the centres of its outermost
+  cells (which, for free space, are exactly the Dirichlet cells) and straightened by a
+  polygon fit of tolerance ``CONTOUR_TOLERANCE`` cells. Counting boundary cells or summing
+  the raw 8-connected chain instead overestimates a circle's perimeter (by ~25 % and ~4.5 %).
+  By the divergence theorem the mean outward slope of h on the boundary is then dh0, and
+  h < 0 inside obstacles. For a disk of radius R: f = -2/R, h = (R^2 - r^2)/(2R).
+* Guidance forcing: unit normals n on the Dirichlet cells (pointing away from obstacles and
+  into the grid at its border), extended into the domain by solving Laplace's equation for
+  each component, ``f = div v`` in free space clipped to ``f <= -floor * dh0 * L/A`` so it
+  stays negative (Hopf's lemma then keeps |grad h| > 0 on the boundary); obstacles keep the
+  average-flux forcing.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from go2_safety.errors import GridError, InputError
+
+#: polygon-fit tolerance used to straighten the staircase of a contour [cells].
+CONTOUR_TOLERANCE = 0.7
+
+_RING = np.ones((3, 3), np.uint8)
+
+
+def dirichlet_mask(occupancy: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Cells where h = 0 is imposed: free cells 8-adjacent to occupied ones, and the border."""
+    near_occ = cv2.dilate(occupancy.astype(np.uint8), _RING, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    mask = near_occ & ~occupancy
+    mask[0, :] = mask[-1, :] = True
+    mask[:, 0] = mask[:, -1] = True
+    return mask
+
+
+def contour_length(mask: NDArray[np.bool_], resolution: float) -> float:
+    """Euclidean length of all contours of a bool mask (outer boundaries and holes) [m]."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    return resolution * sum(
+        cv2.arcLength(cv2.approxPolyDP(c, CONTOUR_TOLERANCE, True), True) for c in contours
+    )
+
+
+def _component_ratios(mask: NDArray[np.bool_], resolution: float) -> NDArray[np.float64]:
+    """(contour length / area) of each 8-connected component of ``mask``, painted per cell [1/m].
+
+    One contour pass over the whole mask; each contour is credited to the component its
+    first point belongs to (contour points are pixels of the mask).
+    """
+    out = np.zeros(mask.shape, np.float64)
+    if not mask.any():
+        return out
+    m8 = mask.astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(m8, connectivity=8)
+    contours, _ = cv2.findContours(m8, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    length = np.zeros(n, np.float64)
+    for c in contours:
+        x, y = c[0, 0]
+        length[labels[y, x]] += cv2.arcLength(cv2.approxPolyDP(c, CONTOUR_TOLERANCE, True), True)
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    ratio = length / np.maximum(area, 1.0) / resolution  # (L cells * r) / (A cells * r^2)
+    ratio[0] = 0.0
+    return ratio[labels]
+
+
+def check_grid_for_poisson(occupancy: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Reject grids with no Poisson problem; return the Dirichlet mask."""
+    if not occupancy.any():
+        raise GridError(
+            "the occupancy grid has no occupied cell: there is no obstacle to be safe from "
+            "(add the arena walls, or check the threshold / that True means occupied)"
+        )
+    if occupancy.all():
+        raise GridError("the occupancy grid has no free cell (check that True means occupied, or shrink the footprint)")
+    dmask = dirichlet_mask(occupancy)
+    if not (~occupancy & ~dmask).any():
+        raise GridError(
+            "no free cell lies more than one cell from an obstacle or the border: the safe set is "
+            "empty at this resolution (shrink the footprint or refine the grid)"
+        )
+    return dmask
+
+
+def average_flux_forcing(occupancy: NDArray[np.bool_], resolution: float, dh0: float = 1.0) -> NDArray[np.float64]:
+    """f (rows, cols) [1/m]: -dh0*L/A per free component, +dh0*L/A per obstacle component."""
+    if not dh0 > 0:
+        raise InputError(f"dh0 must be > 0 (mean boundary slope, m/m), got {dh0}")
+    free = _component_ratios(~occupancy, resolution)
+    occ = _component_ratios(occupancy, resolution)
+    return dh0 * (occ - free)
+
+
+def boundary_normals(occupancy: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Unit normals (2, rows, cols) as world (x, y) components, away from obstacles and the border.
+
+    Taken from the gradient of the Euclidean distance to the nearest occupied cell (cells
+    outside the grid count as occupied); zero where that gradient vanishes.
+    """
+    free = np.pad(~occupancy, 1, constant_values=False).astype(np.uint8)
+    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dist = cv2.GaussianBlur(dist, (5, 5), 1.0)
+    d_row, d_col = np.gradient(dist.astype(np.float64))
+    gx, gy = d_col[1:-1, 1:-1], -d_row[1:-1, 1:-1]  # rows run along -y
+    norm = np.hypot(gx, gy)
+    safe = np.where(norm > 1e-9, norm, 1.0)
+    return np.where(norm > 1e-9, np.stack([gx / safe, gy / safe]), 0.0)
+
+
+LaplaceSolver = Callable[[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]], NDArray[np.float64]]
+
+
+def guidance_forcing(
+    occupancy: NDArray[np.bool_],
+    resolution: float,
+    solve: LaplaceSolver,
+    dh0: float = 1.0,
+    floor: float = 0.1,
+) -> NDArray[np.float64]:
+    """Guidance-field forcing f (rows, cols) [1/m].
+
+    Args:
+        solve: ``solve(f (B, rows, cols), dirichlet (rows, cols), values (B, rows, cols))``
+            returning the solutions (B, rows, cols); used for the Laplace extension of n.
+        floor: in free space f <= -floor * dh0 * L/A of the component [-].
+    """
+    dmask = dirichlet_mask(occupancy)
+    normals = boundary_normals(occupancy)
+    values = np.where(dmask, dh0 * normals, 0.0)
+    v = solve(np.zeros_like(values), dmask, values)
+    dvx = np.gradient(v[0], axis=1) / resolution
+    dvy = -np.gradient(v[1], axis=0) / resolution
+    div = dvx + dvy
+    avg = average_flux_forcing(occupancy, resolution, dh0)
+    free = ~occupancy
+    f_free = np.minimum(div, floor * avg)  # avg < 0 in free space
+    return np.where(free, f_free, avg)

@@ -1,0 +1,76 @@
+"""From buffered occupancy to h: Dirichlet mask + forcing + the configured solver."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from go2_safety.config.poisson import PoissonConfig
+from go2_safety.errors import InputError
+from poisson_h.direct import solve_direct
+from poisson_h.forcing import average_flux_forcing, check_grid_for_poisson, guidance_forcing
+from poisson_h.mg_cpu import CpuMultigridPCG
+from poisson_h.solve_info import SolveInfo
+
+
+def relative_residual(h: NDArray[np.float64], f: NDArray[np.float64], dirichlet: NDArray[np.bool_], resolution: float) -> float:
+    """max |r^2 f - (neighbour sum - 4h)| over unknown cells / max |r^2 f| (batch (B, rows, cols))."""
+    nb = h[:, :-2, 1:-1] + h[:, 2:, 1:-1] + h[:, 1:-1, :-2] + h[:, 1:-1, 2:] - 4.0 * h[:, 1:-1, 1:-1]
+    b = resolution**2 * f[:, 1:-1, 1:-1]
+    r = np.where(dirichlet[:, 1:-1, 1:-1], 0.0, b - nb)
+    return float(np.abs(r).max() / max(np.abs(b).max(), 1e-300))
+
+
+@dataclass
+class PoissonSolver:
+    """Solves batches of buffered grids with the settings of a :class:`PoissonConfig`."""
+
+    config: PoissonConfig
+    resolution: float
+
+    def __post_init__(self) -> None:
+        if not self.resolution > 0:
+            raise InputError(f"resolution must be > 0 m/cell, got {self.resolution}")
+        if self.config.device == "cpu":
+            self.fast = CpuMultigridPCG()
+        else:
+            from poisson_h.multigrid import MultigridSolver
+
+            self.fast = MultigridSolver(device=self.config.device)
+
+    def _laplace(self, f: NDArray, dirichlet: NDArray, values: NDArray) -> NDArray:
+        d = np.broadcast_to(dirichlet, f.shape)
+        if self.config.solver == "direct":
+            return solve_direct(f, d, self.resolution, values)
+        return self._fast(f, np.ascontiguousarray(d), values, None)[0]
+
+    def problem(self, buffered: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """(f, dirichlet), both (B, rows, cols), for buffered grids (B, rows, cols) (True = occupied)."""
+        fs, ds = [], []
+        for occ in buffered:
+            ds.append(check_grid_for_poisson(occ))
+            if self.config.forcing == "guidance":
+                fs.append(guidance_forcing(occ, self.resolution, self._laplace, self.config.dh0, self.config.guidance_floor))
+            else:
+                fs.append(average_flux_forcing(occ, self.resolution, self.config.dh0))
+        return np.stack(fs), np.stack(ds)
+
+    def solve(
+        self,
+        f: NDArray[np.float64],
+        dirichlet: NDArray[np.bool_],
+        x0: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray[np.float64], SolveInfo]:
+        """h (B, rows, cols) [m] and diagnostics; x0 warm-starts the fast solver."""
+        if self.config.solver == "direct":
+            start = time.perf_counter()
+            h = solve_direct(f, dirichlet, self.resolution)
+            res = relative_residual(h, f, dirichlet, self.resolution)
+            return h, SolveInfo(cycles=0, residual=res, seconds=time.perf_counter() - start, converged=True)
+        return self._fast(f, dirichlet, None, x0)
+
+    def _fast(self, f: NDArray, dirichlet: NDArray, values: NDArray | None, x0: NDArray | None) -> tuple[NDArray, SolveInfo]:
+        return self.fast.solve(f, dirichlet, self.resolution, values, x0, self.config.tol, self.config.max_cycles)
