@@ -98,7 +98,12 @@ class SafetyFieldBuilder:
         shape = self.geometry.shape
         static = check_occupancy(static_occupancy, shape, "static_occupancy")
         layers = [check_occupancy(layer, shape, f"dynamic_layers[{i}]") for i, layer in enumerate(dynamic_layers)]
-        vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2) if len(layers) else np.zeros((0, 2))
+        try:
+            vel = np.asarray(velocities, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"velocities must be a numeric ({len(layers)}, 2) array in m/s") from None
+        if vel.size == 0 and not layers:
+            vel = np.zeros((0, 2))
         if vel.shape != (len(layers), 2):
             raise InputError(f"velocities must be ({len(layers)}, 2) m/s, one per dynamic layer, got {np.shape(velocities)}")
         if not np.isfinite(vel).all():
