@@ -79,8 +79,7 @@ class SafetyStage:
     """PerceptionResult -> time-varying :class:`poisson_h.SafetyField` (warm-started)."""
 
     def __init__(self, config: Config, velocity_source: str = "kf") -> None:
-        from poisson_h.builder import SafetyFieldBuilder
-        from poisson_h.geometry import GridGeometry
+        from poisson_h import GridGeometry, SafetyFieldBuilder
 
         if velocity_source not in ("kf", "flow"):
             raise InputError(f"velocity_source must be 'kf' or 'flow', got {velocity_source!r}")
