@@ -23,6 +23,16 @@ camera:
   height: 480                 # [px]
   fps: 60.0                   # [1/s]
 
+perception:                   # the dodgeball scene (configs/scenarios/dodgeball.yaml); for another
+                              # scenario perception.simscene.configure_for_scenario derives these
+  segmenter: prompt           # prompt | background | cnn
+  decode_scale: 2             # work at 320 x 240 (JPEG decoded directly at half size)
+  positive_prompts: [[313.1, 445.2]]   # the ball held on the ramp in the first frame [px]
+  negative_prompts: [[240.7, 273.2], [313.1, 117.4], [337.2, 398.8], [102.9, 239.5], [415.1, 188.9], [313.6, 398.8]]
+  static_polygons:            # the ramp's footprint [m]
+    - [[1.55, 0.75], [1.95, 0.75], [1.95, 0.15], [1.55, 0.15]]
+  obstacle_height: 0.11       # ball centre height [m]
+
 controller:
   kind: mpc-dcbf              # mpc-dcbf | mpc (alpha = 0) | dcbf-op (safety filter)
   horizon: 20                 # N [steps]

@@ -27,7 +27,7 @@ from perception.geometry import CameraModel
 from perception.grid import FloorGrid, static_layer
 from perception.occupancy import GridWarp, robot_image_mask, to_full, to_working
 from perception.segmentation import Segmenter
-from perception.segmentation.blobs import Blobs, RefinedBlob, extract_blobs, refine_blobs
+from perception.segmentation.blobs import Blob, RefinedBlob, extract_blobs, refine_blobs
 from perception.tracking import Track, associate
 from perception.velocity import ConstantVelocityKF, FlowVelocity
 
@@ -108,14 +108,9 @@ def _read_image(path: str, monitor: FrameMonitor, what: str) -> NDArray[np.uint8
     return frame.image
 
 
-def _unrefined(found: Blobs) -> list[RefinedBlob]:
+def _unrefined(blobs: list[Blob]) -> list[RefinedBlob]:
     """Binary coverage of each blob (edge refinement off)."""
-    out = []
-    for b in found.blobs:
-        x, y, w, h = b.bbox
-        cov = (found.labels[y:y + h, x:x + w] == b.label).astype(np.float32)
-        out.append(RefinedBlob(b, x, y, cov, b.centroid))
-    return out
+    return [RefinedBlob(b, b.bbox[0], b.bbox[1], b.mask.astype(np.float32), b.centroid) for b in blobs]
 
 
 class PerceptionPipeline:
@@ -202,7 +197,7 @@ class PerceptionPipeline:
             h, w = r.coverage.shape
             patch = coverage[r.y0:r.y0 + h, r.x0:r.x0 + w]
             np.maximum(patch, np.round(r.coverage * 255.0).astype(np.uint8), out=patch)
-        self.segmenter.update(img, (coverage >= 128) | blobs.mask, robot)
+        self.segmenter.update(img, coverage >= 128, robot)
         t2 = time.perf_counter()
         softs, centroids = self._measure(refined, img.shape[:2])
         t3 = time.perf_counter()

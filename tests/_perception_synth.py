@@ -9,6 +9,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+DT = 1.0 / 60.0
+
 
 class PinholeCamera:
     """Camera at ``centre`` (x, y, z) [m] looking down, optionally tilted about world x.
@@ -94,30 +96,88 @@ def soft_disk_grid(centre_xy, radius, grid, supersample=8):
 def scene_config(segmenter="prompt", speed=3.0, robot_pose=(0.7, 2.9, 0.3), heading=None, scale=2, **perception):
     """(Config, ScenarioConfig, OverheadCamera, SceneRenderer, World) of a dodgeball run.
 
-    The robot stands off the ball's path (so the ball is never hidden by the robot mask),
-    and the prompts are clicked on the first frame: the ball held on the ramp (positive),
-    floor, ramp, robot and wall (negative).
+    The robot stands off the ball's path (so the ball is never hidden by the robot mask);
+    prompts and the ramp polygon come from perception.simscene.
     """
-    import math
-
     from go2_safety.config import Config
     from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World
+    from perception.simscene import configure_for_scenario
 
-    sc = ScenarioConfig().model_copy(update={"foot_speed": speed})
+    sc = ScenarioConfig().model_copy(update={"foot_speed": speed, "robot_start": tuple(robot_pose[:2]),
+                                             "robot_yaw": robot_pose[2]})
     if heading is not None:
         sc = sc.model_copy(update={"ramp": sc.ramp.model_copy(update={"heading": heading})})
     base = Config.model_validate({"camera": {"source": "sim"}})
-    cam = OverheadCamera.from_config(base.camera)
-    world = World(sc)
-    world.set_robot_pose(robot_pose)
-    first = world.state()
-    ball_px = cam.project(first.ball_position[None])[0]
-    neg = cam.project(np.array([[1.0, 1.5, 0.0], [robot_pose[0], robot_pose[1], 0.4], [1.75 + 0.15, 0.3, 0.15],
-                                [0.02, 1.8, 0.25], [2.6, 2.2, 0.0]]))
-    ramp = sc.ramp.corners()[:, :2]
-    p = {"segmenter": segmenter, "decode_scale": scale, "positive_prompts": [ball_px.tolist()],
-         "negative_prompts": neg.tolist(), "static_polygons": [ramp.tolist()]}
-    p.update(perception)
-    cfg = Config.model_validate({"camera": {"source": "sim"}, "perception": p})
-    assert math.isfinite(ball_px[0])
-    return cfg, sc, cam, SceneRenderer(sc, cam), world
+    cfg = configure_for_scenario(base, sc, segmenter=segmenter, decode_scale=scale, **perception)
+    cam = OverheadCamera.from_config(cfg.camera)
+    return cfg, sc, cam, SceneRenderer(sc, cam), World(sc)
+
+
+def render_run(segmenter, speed, seconds=1.6, tmp_path=None, **kw):
+    """Render a run through the pipeline; yield (state, frame, result) for every frame after the first.
+
+    The background segmenter gets the empty arena as ``perception.background_image``.
+    """
+    cfg, sc, cam, ren, world = scene_config(segmenter, speed, **kw)
+    if segmenter == "background":
+        path = tmp_path / "empty_arena.png"
+        cv2.imwrite(str(path), ren.background)
+        cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(update={"background_image": str(path)})})
+    from perception import PerceptionPipeline
+
+    pipe = PerceptionPipeline(cfg)
+    pipe.step(0.0, ren.render(world.state()).jpeg, tuple(world.state().robot_pose))
+    while world.t < seconds:
+        st = world.step(DT)
+        fr = ren.render(st)
+        yield st, fr, pipe.step(fr.stamp, fr.jpeg, tuple(st.robot_pose)), sc
+
+
+def measure_run(segmenter, speed, **kw):
+    """(IoU, floor position error [m], flow and KF relative velocity errors) per floor frame.
+
+    IoU: full-resolution mask against the renderer's exact ball mask (coverage >= 1/2).
+    Velocity errors only for frames >= 5 frames after the floor phase began or a bounce.
+    """
+    ious, pos, vflow, vkf = [], [], [], []
+    run_len = 0  # frames since the floor phase began or the last wall bounce
+    last_v = None
+    for st, fr, res, sc in render_run(segmenter, speed, **kw):
+        assert res.ok, res.detail
+        v = st.ball_velocity[:2]
+        if st.ball_phase != "floor":
+            run_len, last_v = 0, None
+            continue
+        bounced = last_v is not None and np.dot(v, last_v) < 0.99 * np.dot(last_v, last_v)
+        run_len = 0 if bounced else run_len + 1
+        last_v = v
+        gt = fr.truth.ball_mask
+        m = res.full_resolution_mask(gt.shape[1], gt.shape[0])
+        ious.append((m & gt).sum() / (m | gt).sum())
+        assert len(res.centroids) == 1, f"expected one obstacle at t={st.t:.3f}, got {len(res.centroids)}"
+        pos.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
+        if run_len >= 5:
+            sp = np.linalg.norm(v)
+            vflow.append(np.linalg.norm(res.velocities_flow[0] - v) / sp)
+            vkf.append(np.linalg.norm(res.velocities_kf[0] - v) / sp)
+    return np.array(ious), np.array(pos), np.array(vflow), np.array(vkf)
+
+
+
+def aruco_floor(markers, side=0.3, res=0.005, extent=3.6):
+    """Floor texture (grey, white-bordered ArUco DICT_4X4_50 markers) and its origin, res.
+
+    markers: {id: (x, y) centre [m]}.
+    """
+    n = int(round(extent / res))
+    tex = np.full((n, n, 3), 150, np.uint8)
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    px = int(round(side / res))
+    quiet = px // 4
+    for mid, (x, y) in markers.items():
+        img = cv2.aruco.generateImageMarker(dictionary, mid, px)
+        img = cv2.copyMakeBorder(img, quiet, quiet, quiet, quiet, cv2.BORDER_CONSTANT, value=255)
+        col = int(round(x / res - 0.5)) - img.shape[1] // 2
+        row = int(round((extent - y) / res - 0.5)) - img.shape[0] // 2
+        tex[row:row + img.shape[0], col:col + img.shape[1]] = img[..., None]
+    return tex, (0.0, 0.0), res

@@ -99,3 +99,66 @@ def test_distortion_round_trip():
 def test_bad_calibration_input_is_named(pixels, floor, msg):
     with pytest.raises(InputError, match=msg):
         fit_homography(pixels, floor)
+
+
+MARKERS = {0: (0.6, 0.4), 3: (3.0, 0.4), 7: (2.8, 2.5), 12: (0.8, 2.5), 20: (1.8, 1.2)}
+
+
+def _write_base(tmp_path, cam):
+    import yaml
+
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump({"name": "t", "camera": {"source": "opencv", "uri": "0", "width": cam.size[0],
+                                                            "height": cam.size[1]}}))
+    return base
+
+
+def test_calibrate_cli_with_aruco_markers(cam, tmp_path, capsys):
+    import json
+
+    import cv2
+
+    from go2_safety.cli import main
+    from go2_safety.config import load_config
+    from _perception_synth import aruco_floor
+
+    tex, origin, res = aruco_floor(MARKERS)
+    img = render_floor(cam, tex, origin, res)
+    image = tmp_path / "frame.png"
+    cv2.imwrite(str(image), img)
+    out = tmp_path / "calibrated.yaml"
+    args = ["calibrate", str(image), "--aruco", *[f"{k}:{x},{y}" for k, (x, y) in MARKERS.items()],
+            "--config", str(_write_base(tmp_path, cam)), "--out", str(out), "--json"]
+    assert main(args) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["points"] == 5 and report["rms_px"] < 0.5
+    cfg = load_config(out)  # the written config validates
+    h = np.asarray(cfg.camera.homography)
+    grid = np.array([[x, y] for x in np.linspace(0.6, 3.0, 8) for y in np.linspace(0.4, 2.5, 8)])
+    err = np.linalg.norm(apply_homography(np.linalg.inv(h), grid) - cam.floor_to_pixel(grid), axis=1)
+    assert err.max() < 1.0, err.max()
+    assert len(cfg.camera.floor_points) == 5
+    model = CameraModel.from_config(cfg.camera)
+    np.testing.assert_allclose(model.homography, h / h[2, 2], atol=1e-12)
+
+
+def test_calibrate_cli_with_points_and_its_errors(cam, tmp_path, capsys):
+    import cv2
+
+    from go2_safety.cli import main
+
+    image = tmp_path / "frame.png"
+    cv2.imwrite(str(image), np.zeros((cam.size[1], cam.size[0], 3), np.uint8))
+    base = _write_base(tmp_path, cam)
+    fl = np.array([[0.5, 0.5], [3.1, 0.5], [3.1, 3.1], [0.5, 3.1]])
+    px = cam.floor_to_pixel(fl)
+    pts = [f"{u},{v},{x},{y}" for (u, v), (x, y) in zip(px, fl)]
+    assert main(["calibrate", str(image), "--points", *pts, "--config", str(base), "--out", str(tmp_path / "c.yaml")]) == 0
+    assert "reprojection error: rms" in capsys.readouterr().out
+    # missing markers, bad point syntax, too few points: exit code 2 with the problem named
+    assert main(["calibrate", str(image), "--aruco", "5:1,1", "--config", str(base), "--out", str(tmp_path / "d.yaml")]) == 2
+    assert "not found" in capsys.readouterr().err
+    assert main(["calibrate", str(image), "--points", "1,2,3", "--config", str(base)]) == 2
+    assert "U,V,X,Y" in capsys.readouterr().err
+    assert main(["calibrate", str(image), "--points", *pts[:3], "--config", str(base)]) == 2
+    assert ">= 4" in capsys.readouterr().err

@@ -12,53 +12,11 @@ import cv2
 import numpy as np
 import pytest
 
+from _perception_synth import measure_run as _measure
 from _perception_synth import scene_config
 from perception import PerceptionPipeline
 
 DT = 1.0 / 60.0
-
-
-def _run(segmenter, speed, seconds=1.6, tmp_path=None, **kw):
-    """Render a run; yield (state, frame, result) for every frame after the first.
-
-    The background segmenter gets the empty arena as ``perception.background_image``.
-    """
-    cfg, sc, cam, ren, world = scene_config(segmenter, speed, **kw)
-    if segmenter == "background":
-        path = tmp_path / "empty_arena.png"
-        cv2.imwrite(str(path), ren.background)
-        cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(update={"background_image": str(path)})})
-    pipe = PerceptionPipeline(cfg)
-    pipe.step(0.0, ren.render(world.state()).jpeg, tuple(world.state().robot_pose))
-    while world.t < seconds:
-        st = world.step(DT)
-        fr = ren.render(st)
-        yield st, fr, pipe.step(fr.stamp, fr.jpeg, tuple(st.robot_pose)), sc
-
-
-def _measure(segmenter, speed, **kw):
-    ious, pos, vflow, vkf = [], [], [], []
-    run_len = 0  # frames since the floor phase began or the last wall bounce
-    last_v = None
-    for st, fr, res, sc in _run(segmenter, speed, **kw):
-        assert res.ok, res.detail
-        v = st.ball_velocity[:2]
-        if st.ball_phase != "floor":
-            run_len, last_v = 0, None
-            continue
-        bounced = last_v is not None and np.dot(v, last_v) < 0.99 * np.dot(last_v, last_v)
-        run_len = 0 if bounced else run_len + 1
-        last_v = v
-        gt = fr.truth.ball_mask
-        m = res.full_resolution_mask(gt.shape[1], gt.shape[0])
-        ious.append((m & gt).sum() / (m | gt).sum())
-        assert len(res.centroids) == 1, f"expected one obstacle at t={st.t:.3f}, got {len(res.centroids)}"
-        pos.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
-        if run_len >= 5:
-            sp = np.linalg.norm(v)
-            vflow.append(np.linalg.norm(res.velocities_flow[0] - v) / sp)
-            vkf.append(np.linalg.norm(res.velocities_kf[0] - v) / sp)
-    return np.array(ious), np.array(pos), np.array(vflow), np.array(vkf)
 
 
 @pytest.mark.parametrize("speed", [1.0, 3.5, 6.0])

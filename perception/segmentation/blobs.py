@@ -1,4 +1,4 @@
-"""Score map -> obstacle blobs: threshold, morphology, connected components.
+"""Score map -> obstacle blobs: threshold, morphology, outer contours; sub-pixel edges.
 
 Every segmenter produces a uint8 score map (obstacle evidence 0..255 at the working
 resolution) and the threshold that separates obstacle from floor; this module turns it
@@ -18,51 +18,24 @@ _KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 @dataclass(frozen=True)
 class Blob:
-    """One connected obstacle region in the working-resolution image.
+    """One connected obstacle region in the working-resolution image (holes filled).
 
     Attributes:
-        label: its value in :attr:`Blobs.labels`.
         area: pixel count [px^2].
         bbox: (x, y, w, h) [px].
         centroid: (u, v) [px] at the working resolution (pixel centres at integers).
+        mask: bool (h, w) the blob's pixels inside ``bbox``.
     """
 
-    label: int
     area: int
     bbox: tuple[int, int, int, int]
     centroid: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class Blobs:
-    """The blobs of one frame, largest first; ``labels`` int32 (h, w), 0 = none."""
-
-    labels: NDArray[np.int32]
-    blobs: list[Blob]
-
-    @property
-    def mask(self) -> NDArray[np.bool_]:
-        """bool (h, w): pixels of the kept blobs."""
-        keep = np.zeros(int(self.labels.max()) + 1, bool)
-        keep[[b.label for b in self.blobs]] = True
-        keep[0] = False
-        return keep[self.labels]
+    mask: NDArray[np.bool_]
 
 
 def _clean(binary: NDArray[np.uint8]) -> NDArray[np.uint8]:
     binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, _KERNEL)
     return cv2.morphologyEx(binary, cv2.MORPH_CLOSE, _KERNEL)
-
-
-def _components(binary: NDArray[np.uint8], min_area: int, max_blobs: int) -> Blobs:
-    _, labels, stats, cents = cv2.connectedComponentsWithStats(binary, connectivity=8)
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    order = [int(k) + 1 for k in np.argsort(-areas, kind="stable") if areas[k] >= min_area][:max_blobs]
-    blobs = [
-        Blob(k, int(stats[k, cv2.CC_STAT_AREA]), tuple(int(v) for v in stats[k, :4]), (float(cents[k, 0]), float(cents[k, 1])))
-        for k in order
-    ]
-    return Blobs(labels, blobs)
 
 
 def extract_blobs(
@@ -71,8 +44,12 @@ def extract_blobs(
     exclude: NDArray[np.bool_] | None = None,
     min_area: int = 8,
     max_blobs: int = 4,
-) -> Blobs:
-    """Blobs of ``score >= threshold``, cleaned by a 3x3 opening and closing.
+) -> list[Blob]:
+    """Blobs of ``score >= threshold``, cleaned by a 3x3 opening and closing, largest first.
+
+    Regions are found by their outer contours (``cv2.findContours``, ~0.01 ms on 320x240
+    against ~0.4 ms for connected-component labelling) and filled, so holes inside an
+    obstacle count as obstacle.
 
     Args:
         score: uint8 (h, w) obstacle evidence.
@@ -83,8 +60,20 @@ def extract_blobs(
     """
     if exclude is not None:
         score = np.where(exclude, np.uint8(0), score)
-    binary = cv2.threshold(score, threshold - 1, 255, cv2.THRESH_BINARY)[1]
-    return _components(_clean(binary), min_area, max_blobs)
+    binary = _clean(cv2.threshold(score, threshold - 1, 255, cv2.THRESH_BINARY)[1])
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    blobs = []
+    for c in contours:
+        x, y, w, h = cv2.boundingRect(c)
+        roi = np.zeros((h, w), np.uint8)
+        cv2.drawContours(roi, [c - np.array([x, y], dtype=c.dtype)], -1, 1, -1)
+        area = int(np.count_nonzero(roi))
+        if area < min_area:
+            continue
+        m = cv2.moments(roi, binaryImage=True)
+        blobs.append(Blob(area, (x, y, w, h), (x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]), roi.astype(bool)))
+    blobs.sort(key=lambda b: -b.area)
+    return blobs[:max_blobs]
 
 
 def unmix_coverage(pixels: NDArray[np.float32], obstacle: NDArray[np.float32], floor: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -132,23 +121,24 @@ class RefinedBlob:
     centroid: tuple[float, float]
 
 
-def refine_blobs(image: NDArray[np.uint8], found: Blobs, background: NDArray[np.uint8] | None = None,
+def refine_blobs(image: NDArray[np.uint8], blobs: list[Blob], background: NDArray[np.uint8] | None = None,
                  margin: int = 3) -> list[RefinedBlob]:
     """Sub-pixel edges of each blob by unmixing obstacle and floor colour.
 
     The obstacle colour is the median of the blob's core (the blob eroded once); the floor
     colour is ``background`` (an empty-arena image) when given, else the median of the
     ring of pixels just outside the blob. Coverage is computed in the blob's bounding box
-    grown by ``margin`` px, and only near the detection (its dilation by ``margin``).
+    grown by ``margin`` + 2 px, and only near the detection (its dilation by ``margin``).
     """
-    h, w = found.labels.shape
+    h, w = image.shape[:2]
     out = []
     grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1))
-    for b in found.blobs:
+    for b in blobs:
         x, y, bw, bh = b.bbox
         x0, y0 = max(x - margin - 2, 0), max(y - margin - 2, 0)
         x1, y1 = min(x + bw + margin + 2, w), min(y + bh + margin + 2, h)
-        det = (found.labels[y0:y1, x0:x1] == b.label).astype(np.uint8)
+        det = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        det[y - y0:y - y0 + bh, x - x0:x - x0 + bw] = b.mask
         near = cv2.dilate(det, grow).astype(bool)
         core = cv2.erode(det, _KERNEL).astype(bool)
         roi = image[y0:y1, x0:x1].astype(np.float32)

@@ -1,0 +1,92 @@
+"""Perception commands: ``go2-safety calibrate`` and ``go2-safety bench perception``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from go2_safety.config import config_from_dict
+from go2_safety.errors import ConfigError, InputError
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from perception.calibrate import calibrate, detect_markers, parse_marker, parse_point
+    from perception.geometry import CameraModel
+
+    base_path = Path(args.config)
+    if not base_path.is_file():
+        raise ConfigError(f"{base_path}: no such config file (give --config BASE.yaml)")
+    data = yaml.safe_load(base_path.read_text(encoding="utf-8")) or {}
+    cfg = config_from_dict(data, str(base_path))
+    image = cv2.imread(args.image, cv2.IMREAD_COLOR)
+    if image is None:
+        raise InputError(f"{args.image}: cannot read the image (missing or not an image file)")
+    h, w = image.shape[:2]
+    if (w, h) != (cfg.camera.width, cfg.camera.height):
+        raise InputError(f"{args.image} is {w}x{h} px but camera.width x height in {base_path} is "
+                         f"{cfg.camera.width}x{cfg.camera.height}: calibrate on a frame of the camera mode you run")
+    if args.aruco:
+        markers = dict(parse_marker(t) for t in args.aruco)
+        points = detect_markers(image, markers, args.dictionary)
+    else:
+        points = [parse_point(t) for t in args.points]
+    lens = CameraModel(np.eye(3), cfg.camera.intrinsics, cfg.camera.distortion) if cfg.camera.intrinsics else None
+    fit = calibrate(points, lens, ransac_px=args.ransac_px)
+    cam = dict(data.get("camera") or {})
+    cam["homography"] = [[float(v) for v in row] for row in fit.homography]
+    cam["floor_points"] = [{"pixel": [round(p.pixel[0], 3), round(p.pixel[1], 3)], "floor": list(p.floor)}
+                           for p, ok in zip(points, fit.inliers) if ok]
+    data["camera"] = cam
+    config_from_dict(data, "calibrated config")  # must still validate
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(f"# written by go2-safety calibrate {args.image}\n" + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    report = {
+        "out": str(out), "points": len(points), "inliers": int(fit.inliers.sum()),
+        "rms_px": fit.rms_px, "max_px": fit.max_px,
+        "residuals_px": {p.label: float(r) for p, r in zip(points, fit.residuals_px)},
+    }
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for p, r, ok in zip(points, fit.residuals_px, fit.inliers):
+            print(f"  {p.label:>24}: pixel ({p.pixel[0]:.1f}, {p.pixel[1]:.1f}) -> floor ({p.floor[0]:.3f}, "
+                  f"{p.floor[1]:.3f}) m, reprojection {r:.2f} px{'' if ok else '  (outlier, dropped)'}")
+        print(f"reprojection error: rms {fit.rms_px:.3f} px, max {fit.max_px:.3f} px over {int(fit.inliers.sum())} points")
+        print(f"wrote {out}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from perception.bench import run_bench
+
+    result = run_bench(args.frames, args.segmenter, args.recording)
+    if not args.json:
+        print(f"perception: median {result['median_ms']:.2f} ms, p99 {result['p99_ms']:.2f} ms per frame "
+              f"({result['frames']} frames {result['width']}x{result['height']}, segmenter {result['segmenter']})")
+        for k, v in result["stages"].items():
+            print(f"  {k:>8}: {v:.3f} ms")
+    print(json.dumps(result))
+    return 0
+
+
+def register(reg) -> None:
+    p = reg.command("calibrate", "fit the pixel -> floor homography from floor points or ArUco markers", _calibrate)
+    p.add_argument("image", help="a camera frame (same size as camera.width x height)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--points", nargs="+", metavar="U,V,X,Y", help="pixel (u, v) [px] and floor (x, y) [m] of >= 4 points")
+    g.add_argument("--aruco", nargs="+", metavar="ID:X,Y", help="ArUco marker ids and their centres on the floor [m]")
+    p.add_argument("--dictionary", default="DICT_4X4_50", help="ArUco dictionary (default DICT_4X4_50)")
+    p.add_argument("--config", default="configs/lab.yaml", help="config to start from (its camera intrinsics are used)")
+    p.add_argument("--out", default="configs/calibrated.yaml", help="config file to write")
+    p.add_argument("--ransac-px", type=float, default=3.0, help="RANSAC inlier threshold with > 4 points [px]")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    b = reg.bench("perception", "per-frame cost of decode + segment + grid + flow on 640x480 JPEG frames", _bench)
+    b.add_argument("--frames", type=int, default=600, help="frames to time")
+    b.add_argument("--segmenter", choices=["prompt", "background", "cnn"], default="prompt")
+    b.add_argument("--recording", default="", help="MCAP recording to replay (default: the shipped one)")
