@@ -89,4 +89,4 @@ def register(reg) -> None:
     b = reg.bench("perception", "per-frame cost of decode + segment + grid + flow on 640x480 JPEG frames", _bench)
     b.add_argument("--frames", type=int, default=600, help="frames to time")
     b.add_argument("--segmenter", choices=["prompt", "background", "cnn"], default="prompt")
-    b.add_argument("--recording", default="", help="MCAP recording to replay (default: the shipped one)")
+    b.add_argument("--recording", default="", help="MCAP recording to replay (default: data/recordings/dodgeball_seed0.mcap)")

@@ -31,7 +31,8 @@ class BackgroundSegmenter:
     def score(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self.background is None:
             return np.zeros(image.shape[:2], np.uint8)
-        score = cv2.absdiff(image, self.background).max(axis=2)
+        b, g, r = cv2.split(cv2.absdiff(image, self.background))
+        score = cv2.max(cv2.max(b, g), r)
         if self.unknown is not None:
             score[self.unknown] = 0
         return score

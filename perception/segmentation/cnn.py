@@ -50,16 +50,23 @@ def to_input(image: NDArray[np.uint8]) -> torch.Tensor:
 
 
 class CnnSegmenter:
-    """Score = sigmoid of the network's logit, 0..255 at the working resolution."""
+    """Score = sigmoid of the network's logit, 0..255 at the working resolution.
+
+    ``threads``: torch intra-op threads (process-wide, set when the segmenter is built;
+    None leaves torch's setting). One thread is the fastest for this small network: the
+    thread pool's hand-offs cost more than the convolutions, most of all on a busy CPU.
+    """
 
     threshold = 128
     background = None
 
-    def __init__(self, net: SegNet) -> None:
+    def __init__(self, net: SegNet, threads: int | None = 1) -> None:
         self.net = net.eval()
+        if threads is not None:
+            torch.set_num_threads(threads)
 
     @classmethod
-    def load(cls, path: str | Path) -> "CnnSegmenter":
+    def load(cls, path: str | Path, threads: int | None = 1) -> "CnnSegmenter":
         p = Path(path)
         if not p.is_file():
             raise ConfigError(f"perception.cnn_weights: no such file {p}; train it with "
@@ -70,7 +77,7 @@ class CnnSegmenter:
             net.load_state_dict(blob["state_dict"])
         except (KeyError, RuntimeError) as err:
             raise ConfigError(f"perception.cnn_weights: {p} does not hold SegNet weights ({err})") from None
-        return cls(net)
+        return cls(net, threads)
 
     def score(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         with torch.inference_mode():

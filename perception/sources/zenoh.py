@@ -19,18 +19,15 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
 from go2_safety.config import Config
 from go2_safety.errors import BridgeError
+from go2_safety.recording.messages import compressed_image
 from perception.frames import RawFrame
 
 _IMAGE_MAGIC = (b"\xff\xd8", b"\x89PNG")
 
 
 def encode_compressed_image(stamp: float, data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> bytes:
-    """A serialised ``foxglove.CompressedImage`` (stamp [s], encoded image bytes)."""
-    msg = CompressedImage(frame_id=frame_id, data=data, format=fmt)
-    sec = int(stamp // 1)
-    msg.timestamp.seconds = sec
-    msg.timestamp.nanos = int(round((stamp - sec) * 1e9))
-    return msg.SerializeToString()
+    """A serialised ``foxglove.CompressedImage`` (stamp [s], encoded image bytes), as publishers send."""
+    return compressed_image(stamp, data, fmt, frame_id).SerializeToString()
 
 
 def decode_sample(payload: bytes, attachment: bytes | None, received: float) -> RawFrame:
