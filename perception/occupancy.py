@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from perception.geometry import CameraModel
-from perception.grid import FloorGrid
+from perception.grid import cell_centres
+from poisson_h import GridGeometry
 
 
 def to_working(pixels: NDArray[np.float64], scale: int) -> NDArray[np.float64]:
@@ -39,9 +40,9 @@ class GridWarp:
         height: plane height [m] (the obstacle silhouettes' plane).
     """
 
-    def __init__(self, camera: CameraModel, grid: FloorGrid, scale: int, height: float) -> None:
+    def __init__(self, camera: CameraModel, grid: GridGeometry, scale: int, height: float) -> None:
         rows, cols = grid.shape
-        centres = grid.cell_centres().reshape(-1, 2)
+        centres = cell_centres(grid).reshape(-1, 2)
         px = to_working(camera.floor_to_pixel(centres, height=height), scale)
         self.map_x = px[:, 0].reshape(rows, cols).astype(np.float32)
         self.map_y = px[:, 1].reshape(rows, cols).astype(np.float32)

@@ -24,12 +24,13 @@ from go2_safety.config import Config
 from go2_safety.errors import ConfigError, InputError
 from perception.frames import Frame, FrameMonitor, FrameStatus, Payload
 from perception.geometry import CameraModel
-from perception.grid import FloorGrid, static_layer
+from perception.grid import static_layer
 from perception.occupancy import GridWarp, robot_image_mask, to_full, to_working
 from perception.segmentation import Segmenter
 from perception.segmentation.blobs import Blob, RefinedBlob, extract_blobs, refine_blobs
 from perception.tracking import Track, associate
 from perception.velocity import ConstantVelocityKF, FlowVelocity
+from poisson_h import GridGeometry
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +130,7 @@ class PerceptionPipeline:
         self.scale = int(p.decode_scale)
         self.monitor = FrameMonitor(cam.width, cam.height, cam.fps, cam.stale_s, self.scale)
         self.camera = camera or CameraModel.from_config(cam)
-        self.grid = FloorGrid.from_arena(config.arena)
+        self.grid = GridGeometry.from_arena(config.arena)
         self.static_occupancy = static_layer(self.grid, config.arena.safe_region, p.static_polygons)
         self.warp = GridWarp(self.camera, self.grid, self.scale, p.obstacle_height)
         self.segmenter = segmenter

@@ -78,7 +78,7 @@ def checkerboard(n=8, square_px=40, res=0.005, origin=(1.0, 1.0)):
 
 
 def soft_disk_grid(centre_xy, radius, grid, supersample=8):
-    """Coverage (0..1 float32, (rows, cols)) of a floor disk on a FloorGrid-like geometry.
+    """Coverage (0..1 float32, (rows, cols)) of a floor disk on a poisson_h.GridGeometry.
 
     Computed by supersampling each cell, independently of the perception code.
     """

@@ -41,7 +41,7 @@ def test_dynamic_layer_is_the_ball_footprint_on_the_grid():
     """The layer is the ball's disk (radius r) around its true floor position, not its shadow."""
     cfg, sc, cam, ren, world = scene_config("prompt", 2.0)
     pipe = PerceptionPipeline(cfg)
-    centres = pipe.grid.cell_centres()
+    centres = np.stack(pipe.grid.cell_centers(), axis=-1)
     ious = []
     while world.t < 1.2:
         st = world.step(DT)
@@ -120,5 +120,26 @@ def test_static_layer_has_walls_border_and_ramp():
     occ = pipe.static_occupancy
     grid = pipe.grid
     c = grid.world_to_cell(np.array([[0.02, 1.8], [1.8, 3.58], [1.75, 0.45], [1.75, 2.75], [1.2, 1.2]]))
-    cells = [occ[int(round(r)), int(round(col))] for col, r in c]
+    cells = [occ[r, col] for r, col in c]
     assert cells == [True, True, True, False, False]
+
+
+def test_result_feeds_the_poisson_builder():
+    """Layers, velocities and geometry plug into poisson_h: h < 0 at the ball, > 0 in open floor."""
+    from poisson_h import SafetyFieldBuilder
+
+    cfg, sc, cam, ren, world = scene_config("prompt", 3.0)
+    pipe = PerceptionPipeline(cfg)
+    res = None
+    while world.t < 0.7:
+        st = world.step(DT)
+        res = pipe.step(st.t, ren.render(st).jpeg, tuple(st.robot_pose))
+    assert st.ball_phase == "floor" and len(res.dynamic_layers) == 1
+    builder = SafetyFieldBuilder(pipe.grid, cfg.footprint, cfg.poisson)
+    field = builder.step(res.static_occupancy, res.dynamic_layers, res.velocities_flow, res.stamp)
+    ball = st.ball_position[:2]
+    assert field.value(ball[None], res.stamp)[0] < 0.0
+    assert field.value(np.array([[2.9, 2.9]]), res.stamp)[0] > 0.0
+    # one slice later the obstacle has moved on with its estimated velocity
+    later = res.stamp + cfg.poisson.slice_dt * 3
+    assert field.value((ball + st.ball_velocity[:2] * (later - res.stamp))[None], later)[0] < 0.0

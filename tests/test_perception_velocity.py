@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from _perception_synth import soft_disk_grid
-from perception.grid import FloorGrid
+from poisson_h import GridGeometry
 from perception.velocity import ConstantVelocityKF, FlowVelocity, flow_displacement
 
-GRID = FloorGrid((0.0, 0.0), 0.03, (120, 120))
+GRID = GridGeometry((0.0, 0.0), 0.03, (120, 120))
 DT = 1.0 / 60.0
 R_BALL = 0.11
 
