@@ -12,6 +12,7 @@ that repeats the last known obstacles; the next good frame carries on.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -177,20 +178,18 @@ class PerceptionPipeline:
             return self._carry_over(frame, {"decode": (t1 - t0) * 1e3, "total": (t1 - t0) * 1e3})
         if frame.gap:
             log.info("perception: frame at %.3f s: %s", frame.stamp, frame.detail)
-        img = frame.image
+        img, p = frame.image, self.config.perception
         robot = None
         if robot_pose is not None:
             pose = np.asarray(robot_pose, dtype=np.float64)
             if pose.shape != (3,) or not np.all(np.isfinite(pose)):
                 raise InputError(f"robot_pose must be finite (x, y, yaw), got {robot_pose!r}")
-            fp, p = self.config.footprint, self.config.perception
-            m = p.robot_mask_margin
+            fp, m = self.config.footprint, p.robot_mask_margin
             robot = robot_image_mask(self.camera, tuple(pose), fp.length * m, fp.width * m, p.robot_height,
                                      img.shape[:2], self.scale)
         if self.segmenter is None:
             self.segmenter = self._make_segmenter(img)
         score = self.segmenter.score(img)
-        p = self.config.perception
         blobs = extract_blobs(score, self.segmenter.threshold, robot, self.min_area, p.max_obstacles)
         refined = refine_blobs(img, blobs, self.segmenter.background) if p.refine_edges else _unrefined(blobs)
         coverage = np.zeros(img.shape[:2], np.uint8)
@@ -232,8 +231,7 @@ class PerceptionPipeline:
             tr = self.tracks[i]
             tr.kf.update(t, centroids[j])
             tr.flow.update(t, softs[j])
-            tr.soft, tr.centroid, tr.stamp, tr.missed = softs[j], centroids[j], t, 0
-            tr.hits += 1
+            tr.soft, tr.centroid, tr.missed = softs[j], centroids[j], 0
         kept = []
         for i, tr in enumerate(self.tracks):
             if i not in matched_tracks:
@@ -244,7 +242,7 @@ class PerceptionPipeline:
             if j in matched_blobs or len(kept) >= p.max_obstacles:
                 continue
             tr = Track(self._next_id, ConstantVelocityKF(p.kf_accel_std, p.kf_pos_std),
-                       FlowVelocity(self.grid.resolution, p.flow_lowpass_s), softs[j], centroids[j], t)
+                       FlowVelocity(self.grid.resolution, p.flow_lowpass_s), softs[j], centroids[j])
             tr.kf.update(t, centroids[j])
             tr.flow.update(t, softs[j])
             self._next_id += 1
@@ -301,8 +299,9 @@ class PerceptionPipeline:
             return PerceptionResult(**base, age_s=float("inf"), dynamic_layers=[], track_ids=np.zeros(0, np.int64),
                                     centroids=empty, velocities_flow=empty, flow_valid=np.zeros(0, bool),
                                     velocities_kf=empty)
+        age = frame.stamp - last.stamp
         return PerceptionResult(
-            **base, age_s=max(frame.stamp - last.stamp + last.age_s, last.age_s) if np.isfinite(frame.stamp) else last.age_s,
+            **base, age_s=age if math.isfinite(age) and age > 0 else 0.0,
             dynamic_layers=last.dynamic_layers, track_ids=last.track_ids, centroids=last.centroids,
             velocities_flow=last.velocities_flow, flow_valid=last.flow_valid, velocities_kf=last.velocities_kf,
         )

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +21,6 @@ class Track:
         flow: flow-velocity estimator on the soft grid.
         soft: uint8 (rows, cols) latest soft mask grid.
         centroid: latest measured floor centroid (2,) [m].
-        stamp: time of the latest measurement [s].
         missed: frames since the latest measurement [-].
     """
 
@@ -30,9 +29,7 @@ class Track:
     flow: FlowVelocity
     soft: NDArray[np.uint8]
     centroid: NDArray[np.float64]
-    stamp: float
     missed: int = 0
-    hits: int = field(default=1)
 
 
 def associate(predicted: NDArray[np.float64], measured: NDArray[np.float64], gate: float) -> list[tuple[int, int]]:

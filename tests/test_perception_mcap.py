@@ -3,7 +3,6 @@ RawImage channels, bad messages and truncated files."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import cv2
 import numpy as np

@@ -22,6 +22,7 @@ from torch import nn
 from go2_safety.errors import ConfigError
 
 INPUT_HW = (120, 160)
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 class SegNet(nn.Module):
@@ -68,6 +69,8 @@ class CnnSegmenter:
     @classmethod
     def load(cls, path: str | Path, threads: int | None = 1) -> "CnnSegmenter":
         p = Path(path)
+        if not p.is_absolute() and not p.is_file():
+            p = REPO_ROOT / p  # the shipped weights, wherever the command runs from
         if not p.is_file():
             raise ConfigError(f"perception.cnn_weights: no such file {p}; train it with "
                               "`python -m perception.segmentation.train_cnn --out data/models/segnet.pt`")
