@@ -93,11 +93,13 @@ def soft_disk_grid(centre_xy, radius, grid, supersample=8):
     return inside.reshape(rows, n, cols, n).mean(axis=(1, 3)).astype(np.float32)
 
 
-def scene_config(segmenter="prompt", speed=3.0, robot_pose=(0.7, 2.9, 0.3), heading=None, scale=2, **perception):
+def scene_config(segmenter="prompt", speed=3.0, robot_pose=(0.7, 2.9, 0.3), heading=None, scale=2, render=None,
+                 **perception):
     """(Config, ScenarioConfig, OverheadCamera, SceneRenderer, World) of a dodgeball run.
 
     The robot stands off the ball's path (so the ball is never hidden by the robot mask);
-    prompts and the ramp polygon come from perception.simscene.
+    prompts and the ramp polygon come from perception.simscene. ``render`` overrides fields
+    of the scenario's render settings (exposure, noise).
     """
     from go2_safety.config import Config
     from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World
@@ -107,6 +109,8 @@ def scene_config(segmenter="prompt", speed=3.0, robot_pose=(0.7, 2.9, 0.3), head
                                              "robot_yaw": robot_pose[2]})
     if heading is not None:
         sc = sc.model_copy(update={"ramp": sc.ramp.model_copy(update={"heading": heading})})
+    if render:
+        sc = sc.model_copy(update={"render": sc.render.model_copy(update=render)})
     base = Config.model_validate({"camera": {"source": "sim"}})
     cfg = configure_for_scenario(base, sc, segmenter=segmenter, decode_scale=scale, **perception)
     cam = OverheadCamera.from_config(cfg.camera)

@@ -29,6 +29,13 @@ def test_prompt_segmenter_meets_the_issue_targets(speed):
     assert vkf.max() <= 0.10, vkf.max()
 
 
+def test_heavy_motion_blur_and_noise():
+    """Shutter open the whole frame (1/60 s: the ball smears 10 cm at 6 m/s) and noise sigma 6."""
+    ious, pos, vflow, vkf = _measure("prompt", 6.0, render={"exposure_s": 1 / 60, "noise_sigma": 6.0})
+    assert ious.min() >= 0.9 and pos.max() <= 0.02, (ious.min(), pos.max())
+    assert max(vflow.max(), vkf.max()) <= 0.10
+
+
 @pytest.mark.parametrize("speed", [1.5, 6.0])
 def test_background_segmenter_meets_the_issue_targets(speed, tmp_path):
     ious, pos, vflow, vkf = _measure("background", speed, heading=1.3, tmp_path=tmp_path)
@@ -143,3 +150,33 @@ def test_result_feeds_the_poisson_builder():
     # one slice later the obstacle has moved on with its estimated velocity
     later = res.stamp + cfg.poisson.slice_dt * 3
     assert field.value((ball + st.ball_velocity[:2] * (later - res.stamp))[None], later)[0] < 0.0
+
+
+def test_tilted_distorted_camera_with_calibrated_model():
+    """A tilted camera with lens distortion: the model is fitted from 6 floor points (the
+    intrinsics known, as from a lens calibration), the camera centre recovered from it."""
+    from go2_safety.scene import OverheadCamera, SceneRenderer, tilt_rotation
+    from perception.calibrate import Correspondence, calibrate
+    from perception.geometry import CameraModel
+
+    cfg, sc, _, _, world = scene_config("prompt", 3.0)
+    k, dist = (350.0, 352.0, 322.0, 236.0), (-0.08, 0.02, 0.0005, -0.0005)
+    cam = OverheadCamera(intrinsics=k, position=(1.85, 1.7, 3.3), rotation=tilt_rotation(0.03, -0.06, 0.02),
+                         distortion=dist)
+    floor = np.array([[0.3, 0.3], [3.3, 0.3], [3.3, 3.3], [0.3, 3.3], [1.8, 0.8], [1.2, 2.6]])
+    pts = [Correspondence(tuple(p), tuple(f), "") for p, f in zip(cam.project(np.c_[floor, np.zeros(6)]), floor)]
+    lens = CameraModel(np.eye(3), k, dist)
+    model = CameraModel(calibrate(pts, lens).homography, k, dist)
+    np.testing.assert_allclose(model.centre, cam.C, atol=0.01)
+    ren = SceneRenderer(sc, cam)
+    prompts = {"positive_prompts": [cam.project(world.state().ball_position[None])[0].tolist()],
+               "negative_prompts": cam.project(np.array([[1.0, 1.5, 0.0], [2.6, 2.2, 0.0]])).tolist()}
+    cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(update=prompts)})
+    pipe = PerceptionPipeline(cfg, camera=model)
+    errs = []
+    while world.t < 1.0:
+        st = world.step(DT)
+        res = pipe.step(st.t, ren.render(st).jpeg, tuple(st.robot_pose))
+        if st.ball_phase == "floor":
+            errs.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
+    assert len(errs) > 20 and max(errs) <= 0.02, max(errs)
