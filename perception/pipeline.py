@@ -201,7 +201,7 @@ class PerceptionPipeline:
         t2 = time.perf_counter()
         softs, centroids = self._measure(refined, img.shape[:2])
         t3 = time.perf_counter()
-        self._update_tracks(frame.stamp, softs, centroids)
+        self._update_tracks(frame.stamp, softs, centroids, [r.blob.occluded for r in refined])
         t4 = time.perf_counter()
         timings = {"decode": (t1 - t0) * 1e3, "segment": (t2 - t1) * 1e3, "grid": (t3 - t2) * 1e3,
                    "flow": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
@@ -221,7 +221,15 @@ class PerceptionPipeline:
         px = to_full(np.array([r.centroid for r in refined]), self.scale)
         return softs, self.camera.pixel_to_floor(px, height=self.config.perception.obstacle_height)
 
-    def _update_tracks(self, t: float, softs: list[NDArray[np.uint8]], centroids: NDArray[np.float64]) -> None:
+    def _update_tracks(self, t: float, softs: list[NDArray[np.uint8]], centroids: NDArray[np.float64],
+                       occluded: list[bool]) -> None:
+        """Match blobs to tracks; update each matched track's filters with its blob.
+
+        A blob touching the robot mask may be partly hidden: its centroid and mask would
+        drag both velocity estimates. A track with an established velocity (>= 3 full
+        views) then takes the centroid as a weak measurement (``perception.occluded_pos_std``),
+        skips the flow, and adds the visible part to its predicted layer.
+        """
         p = self.config.perception
         pred = np.array([tr.kf.predict(t) for tr in self.tracks]).reshape(-1, 2)
         pairs = associate(pred, centroids, p.track_gate_m)
@@ -229,9 +237,16 @@ class PerceptionPipeline:
         matched_blobs = {j for _, j in pairs}
         for i, j in pairs:
             tr = self.tracks[i]
+            tr.missed = 0
+            if occluded[j] and tr.views >= 3:
+                tr.partial = softs[j]
+                tr.kf.update(t, centroids[j], pos_std=p.occluded_pos_std)
+                tr.flow.forget()
+                continue
             tr.kf.update(t, centroids[j])
             tr.flow.update(t, softs[j])
-            tr.soft, tr.centroid, tr.missed = softs[j], centroids[j], 0
+            tr.soft, tr.centroid, tr.partial = softs[j], centroids[j], None
+            tr.views += 1
         kept = []
         for i, tr in enumerate(self.tracks):
             if i not in matched_tracks:
@@ -249,14 +264,19 @@ class PerceptionPipeline:
             kept.append(tr)
         self.tracks = sorted(kept, key=lambda tr: tr.id)
 
+    @staticmethod
+    def _coasting(tr: Track) -> bool:
+        return tr.missed > 0 or tr.partial is not None
+
     def _layer(self, tr: Track, t: float) -> NDArray[np.bool_]:
-        """The track's layer at time t: its latest mask, shifted by the KF if it was missed."""
-        if tr.missed == 0:
+        """The track's layer at time t: its latest full view, moved by the Kalman prediction
+        when it is unseen or partly hidden (plus the visible part)."""
+        if not self._coasting(tr):
             return tr.soft >= 128
         shift = (tr.kf.predict(t) - tr.centroid) / self.grid.resolution
         m = np.float32([[1, 0, shift[0]], [0, 1, -shift[1]]])
         moved = cv2.warpAffine(tr.soft, m, self.grid.shape[::-1], flags=cv2.INTER_LINEAR)
-        return moved >= 128
+        return (moved >= 128) | (tr.partial >= 128) if tr.partial is not None else moved >= 128
 
     def _result(self, frame: Frame, coverage: NDArray[np.uint8], timings: dict[str, float]) -> PerceptionResult:
         tracks = self.tracks
@@ -277,7 +297,8 @@ class PerceptionPipeline:
             static_occupancy=self.static_occupancy,
             dynamic_layers=[self._layer(tr, frame.stamp) for tr in tracks],
             track_ids=np.array([tr.id for tr in tracks], dtype=np.int64),
-            centroids=np.array([tr.kf.predict(frame.stamp) if tr.missed else tr.centroid for tr in tracks]).reshape(n, 2),
+            centroids=np.array([tr.kf.predict(frame.stamp) if self._coasting(tr) else tr.centroid
+                                for tr in tracks]).reshape(n, 2),
             velocities_flow=vf,
             flow_valid=valid,
             velocities_kf=np.array([tr.kf.velocity for tr in tracks]).reshape(n, 2),

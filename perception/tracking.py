@@ -19,9 +19,12 @@ class Track:
         id: stable identifier [-].
         kf: centroid Kalman filter (world frame).
         flow: flow-velocity estimator on the soft grid.
-        soft: uint8 (rows, cols) latest soft mask grid.
-        centroid: latest measured floor centroid (2,) [m].
-        missed: frames since the latest measurement [-].
+        soft: uint8 (rows, cols) soft mask grid of the latest full view.
+        centroid: floor centroid (2,) [m] of the latest full view.
+        missed: frames since the latest view [-].
+        views: full views the filters have taken [-].
+        partial: uint8 (rows, cols) soft grid of the visible part while the obstacle is
+            partly hidden by the robot mask (its centroid is then not a measurement), or None.
     """
 
     id: int
@@ -30,6 +33,8 @@ class Track:
     soft: NDArray[np.uint8]
     centroid: NDArray[np.float64]
     missed: int = 0
+    views: int = 1
+    partial: NDArray[np.uint8] | None = None
 
 
 def associate(predicted: NDArray[np.float64], measured: NDArray[np.float64], gate: float) -> list[tuple[int, int]]:

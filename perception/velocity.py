@@ -62,6 +62,9 @@ class FlowVelocity:
         jump_rel: restart threshold relative to the current speed [-].
     """
 
+    #: largest displacement between two masks the flow follows [cells] (two pyramid levels)
+    max_cells = 4.5
+
     def __init__(self, resolution: float, tau_s: float, jump_mps: float = 0.5, jump_rel: float = 0.3) -> None:
         self.resolution = float(resolution)
         self.tau_s = float(tau_s)
@@ -70,16 +73,22 @@ class FlowVelocity:
         self._prev_t: float | None = None
         self.velocity: NDArray[np.float64] | None = None
 
+    def forget(self) -> None:
+        """Drop the stored mask (it is partly hidden): the next mask starts a new pair."""
+        self._prev = self._prev_t = None
+
     def update(self, t: float, soft_mask: NDArray[np.uint8]) -> NDArray[np.float64] | None:
         """Feed the obstacle's soft mask grid at time ``t`` [s]; returns the filtered velocity."""
         prev, prev_t = self._prev, self._prev_t
         self._prev, self._prev_t = soft_mask, t
         if prev is None or prev_t is None or t <= prev_t:
             return self.velocity
+        dt = t - prev_t
+        if self.velocity is not None and np.linalg.norm(self.velocity) * dt / self.resolution > self.max_cells:
+            return self.velocity  # too far apart (missed frames): start again from this mask
         d = flow_displacement(prev, soft_mask)
         if d is None:
             return self.velocity
-        dt = t - prev_t
         meas = np.array([d[0], -d[1]]) * self.resolution / dt  # rows grow downwards = -y
         v = self.velocity
         if v is None or np.linalg.norm(meas - v) > max(self.jump_mps, self.jump_rel * float(np.linalg.norm(v))):
@@ -138,10 +147,16 @@ class ConstantVelocityKF:
             raise InputError("the Kalman filter has no measurement yet")
         return self.x[:2] + self.x[2:] * (t - self.t)
 
-    def update(self, t: float, xy: NDArray[np.float64]) -> None:
-        """Fuse a centroid measurement (2,) [m] taken at time ``t`` [s]."""
+    def update(self, t: float, xy: NDArray[np.float64], pos_std: float | None = None) -> None:
+        """Fuse a centroid measurement (2,) [m] taken at time ``t`` [s].
+
+        ``pos_std`` [m] overrides the measurement noise for this one (a partly hidden
+        obstacle's centroid); such a measurement never restarts the filter.
+        """
         z = np.asarray(xy, dtype=np.float64).reshape(2)
-        last_z, self._last_z = self._last_z, z
+        weak = pos_std is not None
+        r = self.r if pos_std is None else float(pos_std) ** 2
+        last_z, self._last_z = self._last_z, (None if weak else z)
         if self.x is None or self.P is None or self.t is None:
             self.x = np.r_[z, 0.0, 0.0]
             self.P = np.diag([self.r, self.r, self.vel0_var, self.vel0_var])
@@ -154,9 +169,9 @@ class ConstantVelocityKF:
         else:
             x, p = self.x, self.P
         innov = z - x[:2]
-        s = p[:2, :2] + self.r * np.eye(2)
+        s = p[:2, :2] + r * np.eye(2)
         s_inv = np.linalg.inv(s)
-        if dt > 0 and last_z is not None and float(innov @ s_inv @ innov) > self.gate:
+        if not weak and dt > 0 and last_z is not None and float(innov @ s_inv @ innov) > self.gate:
             v = (z - last_z) / dt
             self.x = np.r_[z, v]
             self.P = np.diag([self.r, self.r, 2 * self.r / dt**2, 2 * self.r / dt**2])

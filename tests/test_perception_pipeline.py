@@ -180,3 +180,32 @@ def test_tilted_distorted_camera_with_calibrated_model():
         if st.ball_phase == "floor":
             errs.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
     assert len(errs) > 20 and max(errs) <= 0.02, max(errs)
+
+
+def test_robot_dodging_the_ball_does_not_disturb_its_estimates():
+    """As in the paper's experiment the robot sidesteps (1.2 m/s along +x from t = 0.68 s)
+    and the ball passes 1.2 cm from its corner. The robot mask (30 % larger than the body
+    here) hides part of the ball; the track then takes its centroid as a weak measurement
+    and skips the flow. Position and velocity stay at the unoccluded ball's accuracy
+    (1 cm, 5 %; using the hidden-edge centroid as is gives 1.4 cm and 6.6 %)."""
+    cfg, sc, cam, ren, world = scene_config("prompt", 3.0, robot_pose=(1.75, 2.75, 0.0), robot_mask_margin=1.3)
+    pipe = PerceptionPipeline(cfg)
+    pos_err, v_err, clear, occluded = [], [], [], 0
+    while world.t < 1.12:  # before the ball reaches the far wall
+        pose = (min(1.75 + max(0.0, world.t + DT - 0.68) * 1.2, 3.0), 2.75, 0.0)
+        world.set_robot_pose(pose)
+        st = world.step(DT)
+        res = pipe.step(st.t, ren.render(st).jpeg, pose)
+        occluded += any(tr.partial is not None for tr in pipe.tracks)
+        if st.ball_phase != "floor":
+            continue
+        clear.append(st.ball_robot_clearance)
+        assert len(res.centroids) == 1
+        pos_err.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
+        v = st.ball_velocity[:2]
+        if len(pos_err) >= 5:
+            v_err.append(max(np.linalg.norm(res.velocities_kf[0] - v), np.linalg.norm(res.velocities_flow[0] - v))
+                         / np.linalg.norm(v))
+    assert 0.0 < min(clear) < 0.02 and occluded >= 3
+    assert max(pos_err) <= 0.01, max(pos_err)
+    assert max(v_err) <= 0.05, max(v_err)

@@ -103,3 +103,25 @@ def test_kalman_settles_on_a_constant_velocity_track():
         kf.update(k * DT, v * k * DT + rng.normal(0, 0.005, 2))
     np.testing.assert_allclose(kf.velocity, v, atol=0.1)
     np.testing.assert_allclose(kf.position, v * 59 * DT, atol=0.01)
+
+
+def test_weak_measurement_neither_restarts_nor_drags_the_kalman_filter():
+    kf = ConstantVelocityKF(accel_std=3.0, pos_std=0.003)
+    v = np.array([3.0, 0.0])
+    for k in range(10):
+        kf.update(k * DT, v * k * DT)
+    kf.update(10 * DT, v * 10 * DT + [0.0, 0.05], pos_std=0.03)  # 5 cm off: a half-hidden blob
+    assert np.linalg.norm(kf.velocity - v) < 0.5  # a restart would give 3 m/s sideways
+    assert abs(kf.position[1]) < 0.02
+
+
+def test_flow_skips_a_pair_beyond_its_range():
+    """After 4 missed frames at 6 m/s (0.4 m = 13 cells) the pair is not measured."""
+    est = FlowVelocity(GRID.resolution, tau_s=0.05)
+    p = np.array([1.0, 1.8])
+    for k in range(3):
+        v = est.update(k * DT, _u8(soft_disk_grid(p + [6.0 * k * DT, 0.0], R_BALL, GRID)))
+    after = est.update(7 * DT, _u8(soft_disk_grid(p + [6.0 * 7 * DT, 0.0], R_BALL, GRID)))
+    np.testing.assert_allclose(after, v)
+    nxt = est.update(8 * DT, _u8(soft_disk_grid(p + [6.0 * 8 * DT, 0.0], R_BALL, GRID)))
+    assert abs(nxt[0] - 6.0) < 0.6

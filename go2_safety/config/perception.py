@@ -39,6 +39,9 @@ class PerceptionConfig(Section):
     flow_lowpass_s: PositiveFloat = Field(0.05, description="flow velocity low-pass time constant [s]")
     kf_accel_std: PositiveFloat = Field(3.0, description="Kalman filter process noise: acceleration std [m/s^2]")
     kf_pos_std: PositiveFloat = Field(0.003, description="Kalman filter centroid measurement std [m]")
+    occluded_pos_std: PositiveFloat = Field(
+        0.03, description="measurement std of a centroid partly hidden by the robot mask [m]"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> "PerceptionConfig":

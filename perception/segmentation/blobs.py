@@ -25,17 +25,27 @@ class Blob:
         bbox: (x, y, w, h) [px].
         centroid: (u, v) [px] at the working resolution (pixel centres at integers).
         mask: bool (h, w) the blob's pixels inside ``bbox``.
+        occluded: the blob touches the excluded region (the robot): part of it may be hidden.
     """
 
     area: int
     bbox: tuple[int, int, int, int]
     centroid: tuple[float, float]
     mask: NDArray[np.bool_]
+    occluded: bool = False
 
 
 def _clean(binary: NDArray[np.uint8]) -> NDArray[np.uint8]:
     binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, _KERNEL)
     return cv2.morphologyEx(binary, cv2.MORPH_CLOSE, _KERNEL)
+
+
+def _touches(roi: NDArray[np.uint8], exclude: NDArray[np.bool_], x0: int, y0: int) -> bool:
+    """Whether the blob ``roi`` (placed at x0, y0), grown by 2 px, meets ``exclude``."""
+    h, w = exclude.shape
+    xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + roi.shape[1], w), min(y0 + roi.shape[0], h)
+    grown = cv2.dilate(roi, _KERNEL, iterations=2)[ya - y0:yb - y0, xa - x0:xb - x0]
+    return bool(np.any(exclude[ya:yb, xa:xb] & (grown > 0)))
 
 
 def extract_blobs(
@@ -65,13 +75,15 @@ def extract_blobs(
     blobs = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)
-        roi = np.zeros((h, w), np.uint8)
-        cv2.drawContours(roi, [c - np.array([x, y], dtype=c.dtype)], -1, 1, -1)
+        roi = np.zeros((h + 4, w + 4), np.uint8)  # 2 px frame for the occlusion test
+        cv2.drawContours(roi, [c - np.array([x - 2, y - 2], dtype=c.dtype)], -1, 1, -1)
         area = int(np.count_nonzero(roi))
         if area < min_area:
             continue
         m = cv2.moments(roi, binaryImage=True)
-        blobs.append(Blob(area, (x, y, w, h), (x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]), roi.astype(bool)))
+        centroid = (x - 2 + m["m10"] / m["m00"], y - 2 + m["m01"] / m["m00"])
+        occluded = exclude is not None and _touches(roi, exclude, x - 2, y - 2)
+        blobs.append(Blob(area, (x, y, w, h), centroid, roi[2:-2, 2:-2].astype(bool), occluded))
     blobs.sort(key=lambda b: -b.area)
     return blobs[:max_blobs]
 
