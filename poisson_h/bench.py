@@ -8,7 +8,10 @@ same arena at 0.015 m (240 x 240 cells).
 
 Timed: the batched Poisson solve of all 11 slices (forcing and masks prepared beforehand;
 their cost is reported separately as ``setup_ms``). The reference is the scipy sparse
-direct solve of the same 11 slices in the same run.
+direct solve of the same 11 slices in the same run. Wall-clock medians, plus the median
+CPU time of the warm solve (``fast_warm_cpu_median_ms``, which a loaded machine does not
+inflate) and the warm wall median with 2 numba threads. ``load_avg_1min`` tells how busy
+the machine was.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from go2_safety.config import ArenaConfig, FootprintConfig, PoissonConfig
 from poisson_h.builder import SafetyFieldBuilder
 from poisson_h.direct import solve_direct
 from poisson_h.geometry import GridGeometry
+from poisson_h.mg_cpu import CpuMultigridPCG
 
 #: (x, y, radius, vx, vy) of the three obstacles [m, m, m, m/s, m/s]
 OBSTACLES = ((1.0, 1.2, 0.15, 1.0, 0.5), (2.6, 2.0, 0.2, -1.0, 0.0), (1.8, 2.9, 0.12, 0.3, -1.0))
@@ -44,12 +48,12 @@ def bench_scene(resolution: float, shift: float = 0.0) -> tuple[GridGeometry, np
     return geometry, walls, layers, np.asarray(vel)
 
 
-def _median_ms(fn, repeats: int) -> float:
+def _median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        times.append(time.perf_counter() - t)
+        times.append(clock() - t)
     return 1e3 * statistics.median(times)
 
 
@@ -69,7 +73,12 @@ def bench_case(resolution: float, repeats: int, ref_repeats: int) -> dict[str, f
     kw = dict(tol=cfg.tol, max_cycles=cfg.max_cycles)
     mg.solve(f, d, res, x0=h_prev, **kw)  # warm-up (allocator, threads)
     warm_ms = _median_ms(lambda: mg.solve(f, d, res, x0=h_prev, **kw), repeats)
+    warm_cpu_ms = _median_ms(lambda: mg.solve(f, d, res, x0=h_prev, **kw), repeats, time.process_time)
     cold_ms = _median_ms(lambda: mg.solve(f, d, res, **kw), repeats)
+    two = CpuMultigridPCG(threads=2)
+    two.solve(f, d, res, x0=h_prev, **kw)
+    warm2_ms = _median_ms(lambda: two.solve(f, d, res, x0=h_prev, **kw), repeats)
+    mg.solve(f, d, res, x0=h_prev, **kw)  # back to the default thread count
     h_ref = None
 
     def ref() -> None:
@@ -87,6 +96,8 @@ def bench_case(resolution: float, repeats: int, ref_repeats: int) -> dict[str, f
         "reference_median_ms": round(ref_ms, 3),
         "max_rel_err": float(f"{err:.3e}"),
         "speedup_warm": round(ref_ms / warm_ms, 1),
+        "fast_warm_cpu_median_ms": round(warm_cpu_ms, 3),
+        "fast_warm_2_threads_median_ms": round(warm2_ms, 3),
         "warm_cycles": info_warm.cycles,
         "cold_cycles": info_cold.cycles,
         "residual_warm": float(f"{info_warm.residual:.3e}"),
@@ -99,12 +110,10 @@ def bench_case(resolution: float, repeats: int, ref_repeats: int) -> dict[str, f
 
 def run_bench(repeats: int = 15) -> dict[str, object]:
     """The issue's benchmark: 120 x 120 at 0.03 m, and ``grid_240`` at 0.015 m."""
-    import numba
-
     result: dict[str, object] = dict(bench_case(0.03, repeats, 3))
     result["grid_240"] = bench_case(0.015, max(3, repeats // 3), 1)
-    result["solver"] = "multigrid-preconditioned CG (V(1,1) red-black GS + boundary smoothing), numba float64"
+    result["solver"] = "multigrid-preconditioned CG, V(2,2) red-black Gauss-Seidel, numba float64, 1 thread"
     result["device"] = "cpu"
-    result["threads"] = numba.get_num_threads()
     result["cpu_count"] = os.cpu_count()
+    result["load_avg_1min"] = round(os.getloadavg()[0], 2)
     return result

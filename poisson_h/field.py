@@ -50,6 +50,14 @@ class SafetyField:
         self.dt = float(dt)
         self._flat = arr.reshape(-1)
         self._rows, self._cols = geometry.shape
+        self._x0, self._y0 = geometry.origin
+        self._inv_res = 1.0 / geometry.resolution
+        self._row_top = self._rows - 0.5
+        self._corner_offsets = np.array([0, 1, self._cols, self._cols + 1], np.int64)
+        self._slice_stride = self._rows * self._cols
+        xmin, xmax, ymin, ymax = geometry.extent
+        self._lo = np.array([xmin, ymin])
+        self._hi = np.array([xmax, ymax])
 
     @property
     def num_slices(self) -> int:
@@ -65,82 +73,89 @@ class SafetyField:
         """Forward differences (h_{k+1} - h_k)/dt, shape (K, rows, cols) [m/s]."""
         return np.diff(self.slices, axis=0) / self.dt
 
-    def evaluate(self, points: ArrayLike, t: ArrayLike = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """(h (M,), grad h (M, 2), dh/dt (M,)) at world points (M, 2) [m] and times t [s]."""
+    def _locate(self, points: ArrayLike, t: ArrayLike):
+        """Cell/slice location of each point: (p, cf, rf, u, w, idx (M, 4), s (M, 1), k0, tk)."""
         p = np.asarray(points, dtype=np.float64)
         if p.ndim == 1 and p.shape[0] == 2:
             p = p[None]
         if p.ndim != 2 or p.shape[1] != 2:
             raise InputError(f"points must have shape (M, 2) (world x, y in m), got {np.shape(points)}")
-        m = p.shape[0]
-        g = self.geometry
-        res = g.resolution
         rows, cols = self._rows, self._cols
-        x0, y0 = g.origin
-        # continuous cell coordinates (cell centres at integers)
-        cf = (p[:, 0] - x0) / res - 0.5
-        rf = rows - 0.5 - (p[:, 1] - y0) / res
+        cf = (p[:, 0] - self._x0) * self._inv_res - 0.5  # continuous col, cell centres at integers
+        rf = self._row_top - (p[:, 1] - self._y0) * self._inv_res
         cc = np.clip(cf, 0.0, cols - 1.0)
         rc = np.clip(rf, 0.0, rows - 1.0)
         j0 = np.minimum(cc.astype(np.int64), cols - 2)
         i0 = np.minimum(rc.astype(np.int64), rows - 2)
-        u = cc - j0
-        w = rc - i0
-        # time
-        tt = np.broadcast_to(np.asarray(t, dtype=np.float64), (m,))
         nk = self.num_slices
-        if nk == 1:
-            k0 = np.zeros(m, np.int64)
-            s = np.zeros(m)
-            in_time = np.zeros(m, bool)
-        else:
-            tk = (tt - self.t0) / self.dt
+        tk = (np.asarray(t, dtype=np.float64) - self.t0) / self.dt
+        if nk > 1:
             tkc = np.clip(tk, 0.0, nk - 1.0)
             k0 = np.minimum(tkc.astype(np.int64), nk - 2)
-            s = tkc - k0
-            in_time = (tk > 0.0) & (tk < nk - 1.0)
-        base = (k0 * rows + i0) * cols + j0
-        nxt = rows * cols if nk > 1 else 0
-        idx = np.stack([base, base + 1, base + cols, base + cols + 1])  # (4, M): h00 h01 h10 h11
+            s = np.broadcast_to(tkc - k0, cf.shape)[:, None]
+            base = (k0 * rows + i0) * cols + j0
+        else:
+            k0, s, base = 0, None, i0 * cols + j0
+        idx = base[:, None] + self._corner_offsets
+        return p, cf, rf, cc - j0, rc - i0, idx, s, tk
+
+    def _corners(self, idx, s):
+        """h at the 4 surrounding cell centres at the query time, each (M,)."""
         a = self._flat[idx]
-        b = self._flat[idx + nxt] if nk > 1 else a
-        hs = (1.0 - s) * a + s * b  # (4, M) corner values at time t
-        h00, h01, h10, h11 = hs
-        top = h00 + u * (h01 - h00)
-        bot = h10 + u * (h11 - h10)
-        val = top + w * (bot - top)
-        dcol = (1.0 - w) * (h01 - h00) + w * (h11 - h10)
-        drow = bot - top
-        gx = np.where((cf > 0.0) & (cf < cols - 1.0), dcol / res, 0.0)
-        gy = np.where((rf > 0.0) & (rf < rows - 1.0), -drow / res, 0.0)
-        d = (b - a) / self.dt
-        d00, d01, d10, d11 = d
-        dtop = d00 + u * (d01 - d00)
-        dbot = d10 + u * (d11 - d10)
-        dhdt = np.where(in_time, dtop + w * (dbot - dtop), 0.0)
-        # outside the grid: h = -(distance to the grid rectangle)
-        xmin, xmax, ymin, ymax = g.extent
-        qx = np.clip(p[:, 0], xmin, xmax)
-        qy = np.clip(p[:, 1], ymin, ymax)
-        ex, ey = p[:, 0] - qx, p[:, 1] - qy
-        dist = np.hypot(ex, ey)
-        out = dist > 0.0
-        if out.any():
-            val = np.where(out, -dist, val)
-            safe = np.where(out, dist, 1.0)
-            gx = np.where(out, -ex / safe, gx)
-            gy = np.where(out, -ey / safe, gy)
-            dhdt = np.where(out, 0.0, dhdt)
-        return val, np.stack([gx, gy], axis=1), dhdt
+        if s is not None:
+            a = a + s * (self._flat[idx + self._slice_stride] - a)
+        return a.T
+
+    def _outside(self, p):
+        """(mask, displacement from the grid (M, 2), distance) for points off the grid, or None."""
+        lo, hi = self._lo, self._hi
+        e = p - np.clip(p, lo, hi)
+        if not e.any():
+            return None
+        dist = np.hypot(e[:, 0], e[:, 1])
+        return dist > 0.0, e, dist
 
     def value(self, points: ArrayLike, t: ArrayLike = 0.0) -> NDArray[np.float64]:
         """h at each point, shape (M,) [m]."""
-        return self.evaluate(points, t)[0]
+        p, _, _, u, w, idx, s, _ = self._locate(points, t)
+        h00, h01, h10, h11 = self._corners(idx, s)
+        top = h00 + u * (h01 - h00)
+        val = top + w * (h10 + u * (h11 - h10) - top)
+        out = self._outside(p)
+        if out is not None:
+            val = np.where(out[0], -out[2], val)
+        return val
 
     def gradient(self, points: ArrayLike, t: ArrayLike = 0.0) -> NDArray[np.float64]:
-        """dh/dp at each point, shape (M, 2) [m/m]."""
-        return self.evaluate(points, t)[1]
+        """dh/dp at each point, shape (M, 2) [m/m]: the exact derivative of the interpolant."""
+        p, cf, rf, u, w, idx, s, _ = self._locate(points, t)
+        h00, h01, h10, h11 = self._corners(idx, s)
+        dcol = (h01 - h00) + w * (h11 - h10 - h01 + h00)
+        drow = (h10 - h00) + u * (h11 - h10 - h01 + h00)
+        # in the half-cell band outside the outermost centres the border value is held
+        gx = np.where((cf > 0.0) & (cf < self._cols - 1.0), dcol * self._inv_res, 0.0)
+        gy = np.where((rf > 0.0) & (rf < self._rows - 1.0), -drow * self._inv_res, 0.0)
+        grad = np.stack([gx, gy], axis=1)
+        out = self._outside(p)
+        if out is not None:
+            mask, e, dist = out
+            grad[mask] = -e[mask] / dist[mask, None]
+        return grad
 
     def time_derivative(self, points: ArrayLike, t: ArrayLike = 0.0) -> NDArray[np.float64]:
-        """dh/dt at each point, shape (M,) [m/s]."""
-        return self.evaluate(points, t)[2]
+        """dh/dt at each point, shape (M,) [m/s]; 0 outside [t0, t_K] and off the grid."""
+        p, _, _, u, w, idx, s, tk = self._locate(points, t)
+        if s is None:
+            return np.zeros(p.shape[0])
+        d00, d01, d10, d11 = ((self._flat[idx + self._slice_stride] - self._flat[idx]) / self.dt).T
+        top = d00 + u * (d01 - d00)
+        dhdt = top + w * (d10 + u * (d11 - d10) - top)
+        dhdt = np.where((tk > 0.0) & (tk < self.num_slices - 1.0), dhdt, 0.0)
+        out = self._outside(p)
+        if out is not None:
+            dhdt = np.where(out[0], 0.0, dhdt)
+        return dhdt
+
+    def evaluate(self, points: ArrayLike, t: ArrayLike = 0.0) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """(h (M,), grad h (M, 2), dh/dt (M,)) at world points (M, 2) [m] and times t [s]."""
+        return self.value(points, t), self.gradient(points, t), self.time_derivative(points, t)

@@ -9,10 +9,11 @@ Preconditioner: one V-cycle of cell-centred geometric multigrid, 2:1 coarsening 
 sizes round up; missing children count as Dirichlet), red-black Gauss-Seidel smoothing
 (red-black before, black-red after), 2 x 2 sum restriction, bilinear prolongation, the
 stencil rediscretised on each level, and a coarse cell is Dirichlet if any child is
-(thin boundary rings survive coarsening), plus extra "boundary smoothing" sweeps on the
-cells near Dirichlet cells, where such coarse grids cannot correct. Measured on the bench
-scene: plain V-cycles reduce the error by about 0.4 per cycle; as a CG preconditioner by
-about 0.15 per iteration, and about 0.07 with the boundary smoothing.
+(thin boundary rings survive coarsening). Measured on the bench scene: plain V-cycles
+reduce the error by about 0.4 per cycle (the coarse grids cannot correct next to the
+boundary rings); as a CG preconditioner by about 0.15 per iteration. Extra "boundary
+smoothing" sweeps near the Dirichlet cells cut the iterations from 6 to 4 but cost as
+much CPU time as they saved, so they were left out.
 
 Stopping rule per slice: ``max |r| <= tol * max |rhs|`` (max-norm relative residual).
 """
@@ -33,8 +34,9 @@ _OPTS = dict(cache=True, fastmath=True, nogil=True)
 
 
 @njit(parallel=True, **_OPTS)
-def _smooth(e, r, u, active, sweeps, forward):  # pragma: no cover - compiled
-    nb, h, w = u.shape
+def _smooth(e, r, wgt, active, sweeps, forward):  # pragma: no cover - compiled
+    """Red-black Gauss-Seidel on A e = r; wgt = 1.0 on unknown cells, 0.0 on Dirichlet cells."""
+    nb, h, w = r.shape
     for k in prange(nb):
         if not active[k]:
             continue
@@ -42,12 +44,11 @@ def _smooth(e, r, u, active, sweeps, forward):  # pragma: no cover - compiled
             for c in range(2):
                 color = c if forward else 1 - c
                 for i in range(h):
-                    j0 = (i + color) % 2
-                    for j in range(j0, w, 2):
-                        if u[k, i, j]:
-                            e[k, i + 1, j + 1] = 0.25 * (
-                                r[k, i, j] + e[k, i, j + 1] + e[k, i + 2, j + 1] + e[k, i + 1, j] + e[k, i + 1, j + 2]
-                            )
+                    up, row, down, rr, ww = e[k, i], e[k, i + 1], e[k, i + 2], r[k, i], wgt[k, i]
+                    for j in range((i + color) % 2, w, 2):
+                        old = row[j + 1]
+                        new = 0.25 * (rr[j] + up[j + 1] + down[j + 1] + row[j] + row[j + 2])
+                        row[j + 1] = old + ww[j] * (new - old)
 
 
 @njit(parallel=True, **_OPTS)
@@ -180,61 +181,35 @@ def _coarsen_mask(u, uc):  # pragma: no cover - compiled
                 uc[k, ic, jc] = ok
 
 
-@njit(parallel=True, **_OPTS)
-def _band_mask(u, radius, band):  # pragma: no cover - compiled
-    """band = unknown cells within Chebyshev distance ``radius`` of a Dirichlet cell (or the edge)."""
-    nb, h, w = u.shape
-    for k in prange(nb):
-        for i in range(h):
-            for j in range(w):
-                near = False
-                if u[k, i, j]:
-                    for di in range(-radius, radius + 1):
-                        ii = i + di
-                        for dj in range(-radius, radius + 1):
-                            jj = j + dj
-                            if ii < 0 or jj < 0 or ii >= h or jj >= w or not u[k, ii, jj]:
-                                near = True
-                                break
-                        if near:
-                            break
-                band[k, i, j] = near
-
-
 class CpuMultigridPCG:
     """Batched multigrid-preconditioned CG on the CPU (see the module docstring).
 
     Args:
         pre, post: Gauss-Seidel sweeps before / after the coarse correction.
         coarse_sweeps: sweeps on the coarsest level.
-        band, band_sweeps: extra Gauss-Seidel sweeps, before and after the coarse correction on
-            every level, over the unknown cells within ``band`` cells of a Dirichlet cell.
         coarsest: stop coarsening when a side is at most this many cells.
-        threads: numba threads (None = numba's default, the number of cores).
+        threads: numba threads, slices run in parallel (None = numba's default, the number of
+            cores). Default 1: on a loaded 2-core machine a parallel region waits for its
+            slowest thread, which made 2 threads several times slower than 1 (see bench).
     """
 
-    def __init__(self, pre: int = 1, post: int = 1, coarse_sweeps: int = 10, coarsest: int = 4,
-                 threads: int | None = None, band: int = 3, band_sweeps: int = 4) -> None:
+    def __init__(self, pre: int = 2, post: int = 2, coarse_sweeps: int = 10, coarsest: int = 4,
+                 threads: int | None = 1) -> None:
         self.pre, self.post, self.coarse_sweeps, self.coarsest = pre, post, coarse_sweeps, coarsest
-        self.band, self.band_sweeps = band, band_sweeps
         self.threads = threads
 
-    def _vcycle(self, masks, rhs, corr, lvl, active) -> None:
-        u, r, e = masks[lvl], rhs[lvl], corr[lvl]
+    def _vcycle(self, masks, weights, rhs, corr, lvl, active) -> None:
+        u, wgt, r, e = masks[lvl], weights[lvl], rhs[lvl], corr[lvl]
         e.fill(0.0)
         if lvl == len(masks) - 1:
-            _smooth(e, r, u, active, self.coarse_sweeps, True)
-            _smooth(e, r, u, active, self.coarse_sweeps, False)
+            _smooth(e, r, wgt, active, self.coarse_sweeps, True)
+            _smooth(e, r, wgt, active, self.coarse_sweeps, False)
             return
-        _smooth(e, r, u, active, self.pre, True)
-        if self.band_sweeps:
-            _smooth(e, r, self._bands[lvl], active, self.band_sweeps, True)
+        _smooth(e, r, wgt, active, self.pre, True)
         _residual_restrict(e, r, u, rhs[lvl + 1], active)
-        self._vcycle(masks, rhs, corr, lvl + 1, active)
+        self._vcycle(masks, weights, rhs, corr, lvl + 1, active)
         _prolong_add(e, corr[lvl + 1], u, active)
-        if self.band_sweeps:
-            _smooth(e, r, self._bands[lvl], active, self.band_sweeps, False)
-        _smooth(e, r, u, active, self.post, False)
+        _smooth(e, r, wgt, active, self.post, False)
 
     def solve(
         self,
@@ -272,12 +247,9 @@ class CpuMultigridPCG:
             uc = np.empty((nb, (h + 1) // 2, (w + 1) // 2), np.bool_)
             _coarsen_mask(masks[-1], uc)
             masks.append(uc)
-        self._bands = []
-        for m in masks if self.band_sweeps else []:
-            band = np.empty_like(m)
-            _band_mask(m, self.band, band)
-            self._bands.append(band)
-        rhs = [np.zeros(m.shape) for m in masks]
+        weights = [m.astype(np.float64) for m in masks]
+        r = np.zeros((nb, rows, cols))
+        rhs = [r] + [np.zeros(m.shape) for m in masks[1:]]  # level 0's right-hand side is r itself
         corr = [np.zeros((nb, m.shape[1] + 2, m.shape[2] + 2)) for m in masks]
 
         x = np.zeros((nb, rows + 2, cols + 2))
@@ -292,7 +264,6 @@ class CpuMultigridPCG:
             scale = scale + 4.0 * np.abs(np.where(dirichlet, values, 0.0)).max(axis=(1, 2))
         scale = np.maximum(scale, 1e-300)
 
-        r = np.zeros((nb, rows, cols))
         rmax = np.zeros(nb)
         _initial_residual(x, b, masks[0], r, rmax)
         active = rmax > tol * scale
@@ -303,8 +274,7 @@ class CpuMultigridPCG:
         rz_new = np.zeros(nb)
         pap = np.zeros(nb)
         while active.any():
-            rhs[0][...] = r
-            self._vcycle(masks, rhs, corr, 0, active)
+            self._vcycle(masks, weights, rhs, corr, 0, active)
             _direction(p, corr[0], r, rz, active, rz_new)
             rz[active] = rz_new[active]
             _apply(p, masks[0], ap, active, pap)
