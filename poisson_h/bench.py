@@ -20,6 +20,7 @@ import os
 import statistics
 import time
 
+import numba
 import numpy as np
 
 from go2_safety.config import ArenaConfig, FootprintConfig, PoissonConfig
@@ -75,7 +76,7 @@ def bench_case(resolution: float, repeats: int, ref_repeats: int) -> dict[str, f
     warm_ms = _median_ms(lambda: mg.solve(f, d, res, x0=h_prev, **kw), repeats)
     warm_cpu_ms = _median_ms(lambda: mg.solve(f, d, res, x0=h_prev, **kw), repeats, time.process_time)
     cold_ms = _median_ms(lambda: mg.solve(f, d, res, **kw), repeats)
-    two = CpuMultigridPCG(threads=2)
+    two = CpuMultigridPCG(threads=min(2, numba.config.NUMBA_NUM_THREADS))
     two.solve(f, d, res, x0=h_prev, **kw)
     warm2_ms = _median_ms(lambda: two.solve(f, d, res, x0=h_prev, **kw), repeats)
     mg.solve(f, d, res, x0=h_prev, **kw)  # back to the default thread count
