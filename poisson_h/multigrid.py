@@ -22,6 +22,7 @@ Stopping: the max-norm of the residual ``r^2 (f - Lap h)`` relative to ``max |r^
 from __future__ import annotations
 
 import time
+
 import numpy as np
 import torch
 from numpy.typing import NDArray
