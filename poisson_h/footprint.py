@@ -18,6 +18,8 @@ bulge). Any yaw of the real robot is then safe.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -43,6 +45,7 @@ def max_radius(footprint: FootprintConfig) -> float:
     return float(t.max())
 
 
+@lru_cache(maxsize=64)
 def footprint_kernel(footprint: FootprintConfig, resolution: float, yaw: float | None = None) -> NDArray[np.uint8]:
     """Dilation kernel (2n+1, 2n+1) uint8, rows = -y as in the grid, 1 where the footprint reaches.
 
@@ -50,6 +53,8 @@ def footprint_kernel(footprint: FootprintConfig, resolution: float, yaw: float |
         footprint: the superellipse.
         resolution: cell size [m].
         yaw: body yaw [rad]; None = the yaw-conservative disk (every yaw).
+
+    Cached (the config is frozen); the returned array is read-only.
     """
     if not resolution > 0:
         raise InputError(f"resolution must be > 0 m/cell, got {resolution}")
@@ -68,7 +73,9 @@ def footprint_kernel(footprint: FootprintConfig, resolution: float, yaw: float |
         by = -s * sx + c * sy
         p = footprint.exponent
         inside = np.abs(bx / a) ** p + np.abs(by / b) ** p <= 1.0
-    return inside.astype(np.uint8)
+    kernel = inside.astype(np.uint8)
+    kernel.setflags(write=False)
+    return kernel
 
 
 def buffer_occupancy(
