@@ -78,7 +78,7 @@ class SafetyFieldBuilder:
         self.poisson = poisson
         self.solver = PoissonSolver(poisson, geometry.resolution)
         self._previous: NDArray[np.float64] | None = None
-        self._static_key: tuple[bytes, ...] | None = None
+        self._static_key: bytes | None = None
         self._static_buffered: NDArray[np.bool_] | None = None
         self.last_diagnostics: BuildDiagnostics | None = None
 
@@ -108,7 +108,7 @@ class SafetyFieldBuilder:
             raise InputError(f"velocities must be ({len(layers)}, 2) m/s, one per dynamic layer, got {np.shape(velocities)}")
         if not np.isfinite(vel).all():
             raise InputError("velocities hold NaN or inf: the obstacle velocity estimate failed (stop and re-estimate)")
-        key = (static.tobytes(),)
+        key = static.tobytes()
         if self._static_buffered is None or key != self._static_key:
             self._static_buffered, self._static_key = self._buffer(static), key
         n = self.poisson.slices

@@ -103,3 +103,18 @@ def test_kernel_is_symmetric_and_buffer_none_copies():
     assert (buffer_occupancy(occ, 0.03, None) == occ).all()
     with pytest.raises(InputError, match="dtype bool"):
         buffer_occupancy(occ.astype(np.uint8), 0.03, FootprintConfig())
+
+
+def test_yaw_stack_lies_inside_the_yaw_conservative_buffer():
+    from poisson_h import buffer_yaw_stack
+
+    occ = np.zeros((60, 60), bool)
+    occ[28:32, 20:40] = True
+    fp = FootprintConfig(yaw_conservative=False, yaw_slices=6)
+    stack, yaws = buffer_yaw_stack(occ, 0.03, fp)
+    assert stack.shape == (6, 60, 60)
+    np.testing.assert_allclose(yaws, np.arange(6) * np.pi / 6)
+    np.testing.assert_array_equal(stack[0], buffer_occupancy(occ, 0.03, fp, yaw=0.0))
+    disk = buffer_occupancy(occ, 0.03, fp, yaw=None)
+    assert (disk >= stack.any(axis=0)).all()
+    assert stack[0].sum() != stack[3].sum()  # a long body along the bar vs across it
