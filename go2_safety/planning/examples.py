@@ -23,6 +23,7 @@ import numpy as np
 from go2_safety.planning.constraints import HalfSpace, TwoLobe
 from go2_safety.planning.dcbf_filter import DCBFFilter, ProportionalNominal
 from go2_safety.planning.dynamics import DoubleIntegrator, SingleIntegrator
+from go2_safety.planning.mpc_condensed import CondensedPlanner
 from go2_safety.planning.mpc_osqp import RTIPlanner
 from go2_safety.planning.problem import Array, MPCSpec
 from go2_safety.planning.simulate import Constant, Impulse, Trajectory, simulate
@@ -100,10 +101,11 @@ def run_ex1(count: int = 22, steps: int = 300, seed: int = 0, planner=None) -> E
     return Ex1Result(starts, mpc_tr, op_tr)
 
 
-def ex2_spec(alpha: float, horizon: int = 20) -> MPCSpec:
+def ex2_spec(alpha: float, horizon: int = 20, position_gain: float | None = EX2_POSITION_GAIN) -> MPCSpec:
+    """Ex. 2's MPC+DCBF; ``position_gain=None`` uses the exact ZOH model instead of Eq. (14)."""
     return MPCSpec(
-        model=DoubleIntegrator(EX2_DT, dim=1, position_gain=EX2_POSITION_GAIN), horizon=horizon, alpha=alpha,
-        u_lower=-1e3, u_upper=1e3, q_pos=1.0, q_other=0.1, r=1e-3, q_terminal=10.0, slack_penalty=1e4,
+        model=DoubleIntegrator(EX2_DT, dim=1, position_gain=position_gain), horizon=horizon, alpha=alpha,
+        u_lower=-1e4, u_upper=1e4, q_pos=1.0, q_other=0.1, r=1e-3, q_terminal=10.0, slack_penalty=1e3,
     )
 
 
@@ -114,14 +116,16 @@ EX2_DISTURBANCES = {
 }
 
 
-def run_ex2(steps: int = 1500, x0=(0.9, 0.0)) -> dict[str, dict[str, Trajectory]]:
-    """{disturbance: {alpha label: trajectory}} for Ex. 2."""
+def run_ex2(
+    steps: int = 1500, x0=(0.99, 0.0), position_gain: float | None = EX2_POSITION_GAIN
+) -> dict[str, dict[str, Trajectory]]:
+    """{disturbance: {alpha label: trajectory}} for Ex. 2 (condensed exact QP per step)."""
     h = HalfSpace([1.0], 1.0)
     out: dict[str, dict[str, Trajectory]] = {}
     for dname, (dist, _) in EX2_DISTURBANCES.items():
         out[dname] = {}
         for aname, alpha in EX2_ALPHAS.items():
-            pl = RTIPlanner(ex2_spec(alpha), eps_abs=1e-6, eps_rel=1e-6, max_iter=4000)
+            pl = CondensedPlanner(ex2_spec(alpha, position_gain=position_gain))
             out[dname][aname] = simulate(pl, np.asarray(x0, dtype=float), h, np.array([2.0]), steps, disturbance=dist)
     return out
 
