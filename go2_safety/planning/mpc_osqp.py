@@ -55,6 +55,44 @@ class _Pattern:
         return ids, np.concatenate(self.vals), perm
 
 
+class FastOSQP:
+    """One OSQP workspace whose per-step calls go straight to the compiled solver.
+
+    ``osqp.OSQP.update``/``solve`` add about 40 us of Python bookkeeping per step (bound
+    clipping via ``importlib``, a derivative cache, a namespace per solve); here q/l/u/Ax
+    go to ``update_data_vec``/``update_data_mat`` directly. Bounds must already lie in
+    [-1e30, 1e30] (OSQP's infinity). Falls back to the public API if the compiled handle
+    is missing (other osqp versions).
+    """
+
+    def __init__(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, l: Array, u: Array, **settings: object) -> None:
+        self.prob = osqp.OSQP()
+        self.prob.setup(P, q, A, l, u, **settings)
+        self._ext = getattr(self.prob, "_solver", None)
+        if not all(hasattr(self._ext, k) for k in ("update_data_vec", "update_data_mat", "solve", "info", "solution")):
+            self._ext = None
+
+    def update(self, q: Array, l: Array, u: Array, Ax: Array) -> None:
+        if self._ext is None:
+            self.prob.update(q=q, l=l, u=u, Ax=Ax)
+            return
+        self._ext.update_data_vec(q=q, l=l, u=u)
+        self._ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+
+    def warm_start(self, x: Array, y: Array) -> None:
+        self.prob.warm_start(x=x, y=y)
+
+    def solve(self):
+        """(status_val, status text, iterations, primal residual, x copy, y copy)."""
+        if self._ext is None:
+            res = self.prob.solve(raise_error=False)
+            info, x, y = res.info, res.x, res.y
+        else:
+            self._ext.solve()
+            info, x, y = self._ext.info, self._ext.solution.x, self._ext.solution.y
+        return info.status_val, info.status, int(info.iter), float(info.prim_res), np.array(x), np.array(y)
+
+
 class RTIPlanner(Planner):
     """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
 
@@ -78,7 +116,7 @@ class RTIPlanner(Planner):
         )
         self.settings.update(osqp_settings)
         self._build()
-        self._solver: osqp.OSQP | None = None
+        self._solver: FastOSQP | None = None
         self.reset()
 
     # ------------------------------------------------------------------ layout
@@ -196,10 +234,10 @@ class RTIPlanner(Planner):
             hv, G = self._linearise(xbar, ubar, xk, hs, times)
             if it == 0:
                 h_now = float(hv[0].min())
-            z, info = self._solve()
-            iters += int(info.iter)
+            z, n_it, text = self._solve()
+            iters += n_it
             if z is None:
-                return self._fail(xk, h_now, t0, iters, info)
+                return self._fail(xk, h_now, t0, iters, text)
             xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
             if n_sqp > 1:
                 xs, us, step_norm = self._line_search(xbar, ubar, xs, us, hs, times, xg)
@@ -251,25 +289,22 @@ class RTIPlanner(Planner):
         self._z = z
         return hv, G
 
-    def _solve(self):
+    def _solve(self) -> tuple[Array | None, int, str]:
+        """Solve the QP in place; (z or None when failed, iterations, status text)."""
         Ax = self._abuf[self._perm]
         if self._solver is None:
             self._A.data = Ax.copy()
-            self._solver = osqp.OSQP()
-            self._solver.setup(self._P, self._q, self._A, self._l, self._u, **self.settings)
+            self._solver = FastOSQP(self._P, self._q, self._A, self._l, self._u, **self.settings)
         else:
-            self._solver.update(q=self._q, l=self._l, u=self._u, Ax=Ax)
-        self._solver.warm_start(x=self._z, y=self._y if self._y is not None else np.zeros(self.nrows))
-        res = self._solver.solve(raise_error=False)
-        st = res.info.status_val
-        if st in _OK or (st in _MAYBE and res.info.prim_res <= self.accept_residual):
-            z = np.array(res.x)
-            if np.all(np.isfinite(z)):
-                self._z, self._y = z.copy(), np.array(res.y)
-                return z, res.info
-        return None, res.info
+            self._solver.update(self._q, self._l, self._u, Ax)
+        self._solver.warm_start(self._z, self._y if self._y is not None else np.zeros(self.nrows))
+        st, text, iters, prim_res, z, y = self._solver.solve()
+        if (st in _OK or (st in _MAYBE and prim_res <= self.accept_residual)) and np.all(np.isfinite(z)):
+            self._z, self._y = z, y
+            return z.copy(), iters, text
+        return None, iters, text
 
-    def _fail(self, xk: Array, h_now: float, t0: float, iters: int, info) -> PlanResult:
+    def _fail(self, xk: Array, h_now: float, t0: float, iters: int, text: str) -> PlanResult:
         mdl, N = self.spec.model, self.spec.horizon
         plan = np.empty((N + 1, mdl.n))
         plan[0] = xk
@@ -279,7 +314,7 @@ class RTIPlanner(Planner):
         self.reset()
         return PlanResult(
             u=zero, status="failed", plan=plan, h_value=h_now, slack=float("nan"),
-            solve_time_s=time.perf_counter() - t0, iterations=iters, message=f"OSQP: {info.status}",
+            solve_time_s=time.perf_counter() - t0, iterations=iters, message=f"OSQP: {text}",
         )
 
     def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array) -> float:

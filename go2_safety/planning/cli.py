@@ -1,0 +1,46 @@
+"""CLI of the planning package: ``paper fig3``, ``paper fig4`` and ``bench mpc``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _emit(numbers: dict, as_json: bool, out_dir: str, name: str) -> int:
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(out_dir) / f"{name}.json").write_text(json.dumps(numbers, indent=2), encoding="utf-8")
+    if as_json:
+        print(json.dumps(numbers))
+    else:
+        for k, v in numbers.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def _fig3(args: argparse.Namespace) -> int:
+    from go2_safety.planning.figures import fig3
+
+    return _emit(fig3(args.out, count=args.starts), args.json, args.out, "fig3")
+
+
+def _fig4(args: argparse.Namespace) -> int:
+    from go2_safety.planning.figures import fig4
+
+    return _emit(fig4(args.out), args.json, args.out, "fig4")
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from go2_safety.planning.bench import bench_mpc
+
+    numbers = bench_mpc(steps=args.steps)
+    print(json.dumps(numbers) if args.json else json.dumps(numbers, indent=2))
+    return 0
+
+
+def register(reg) -> None:
+    p = reg.paper("fig3", "Ex. 1 / Fig. 3: MPC+DCBF vs DCBF-OP around the two-lobe obstacle", _fig3)
+    p.add_argument("--starts", type=int, default=22, help="number of initial conditions (>= 20 in the tests)")
+    reg.paper("fig4", "Ex. 2 / Fig. 4: inputs and ISSf of alpha = 0 vs alpha = exp(-dt)", _fig4)
+    b = reg.bench("mpc", "RTI (OSQP) vs IPOPT per-step time and cost on a Poisson h with a moving obstacle", _bench)
+    b.add_argument("--steps", type=int, default=200, help="closed-loop steps [-]")
