@@ -27,6 +27,9 @@ class ControllerConfig(Section):
     nominal: Literal["p", "pd"] = Field("p", description="DCBF-OP nominal controller: proportional or PD")
     sqp_iters: int = Field(1, ge=1, le=50, description="SQP iterations per step (1 = real-time iteration)")
     slack_penalty: PositiveFloat = Field(1e3, description="exact-penalty weight on DCBF slack [1/m]")
+    slack_quadratic: float = Field(
+        1e3, ge=0.0, description="quadratic weight on DCBF slack, keeps ADMM converging when slack is active [1/m^2]"
+    )
     slack_tol: PositiveFloat = Field(1e-4, description="slack above this reports status 'slack' [m]")
     terminal_margin: float | None = Field(
         None, ge=0.0, description="mpc only: terminal set h(xi_N) >= margin (None = no terminal set) [m]"

@@ -1,6 +1,6 @@
 """DCBF-OP safety filter (paper Sec. II-C) on OSQP, with P and PD nominal controllers.
 
-    u = argmin_u 0.5 ||u - pi_nom(x)||^2 + slack_penalty * sum(s)
+    u = argmin_u 0.5 ||u - pi_nom(x)||^2 + slack_penalty * sum(s) + slack_quadratic * ||s||^2
         s.t. h_j(x_k) + dh_j/dp . (p(F(x_k, u)) - p_k) + dt dh_j/dt + s_j >= alpha h_j(x_k),
              u_lower <= u <= u_upper, s >= 0,
 i.e. the DCBF condition linearised at the current state (exact for the single integrator
@@ -72,7 +72,7 @@ class DCBFFilter(Planner):
         # the DCBF entries (rows < nh, columns < m) in CSC data order: column-major
         self._gidx = np.array([k for c in range(m) for k in range(A.indptr[c], A.indptr[c + 1]) if A.indices[k] < nh])
         self._A = A
-        self._P = sp.triu(sp.diags(np.concatenate([np.ones(m), np.zeros(nh)])), format="csc")
+        self._P = sp.triu(sp.diags(np.concatenate([np.ones(m), np.full(nh, 2.0 * spec.slack_quadratic)])), format="csc")
         self._q = np.concatenate([np.zeros(m), np.full(nh, spec.slack_penalty)])
         self._l = np.concatenate([np.zeros(nh), spec.u_lower, np.zeros(nh)])
         self._u = np.concatenate([np.full(nh, INF), spec.u_upper, np.full(nh, INF)])

@@ -53,6 +53,7 @@ class CondensedPlanner(Planner):
         self._nu, self._ns = N * m, ns
         P = np.zeros((N * m + ns, N * m + ns))
         P[: N * m, : N * m] = 2.0 * H
+        P[N * m :, N * m :] = 2.0 * spec.slack_quadratic * np.eye(ns)
         self._H = ca.DM(P)
         self._lbx = np.concatenate([np.tile(spec.u_lower, N), np.zeros(ns)])
         self._ubx = np.concatenate([np.tile(spec.u_upper, N), np.full(ns, np.inf)])

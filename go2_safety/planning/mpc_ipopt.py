@@ -108,7 +108,7 @@ class IpoptPlanner(Planner):
                 J += s.r_rate * ca.sumsqr(U[:, i] - prev)
             prev = U[:, i]
         eN = X[:, N] - xg
-        J += ca.dot(QN * eN, eN) + s.slack_penalty * ca.sum1(S)
+        J += ca.dot(QN * eN, eN) + s.slack_penalty * ca.sum1(S) + s.slack_quadratic * ca.sumsqr(S)
         g = [X[:, 0] - xk]
         for i in range(N):
             g.append(X[:, i + 1] - mdl.step_casadi(X[:, i], U[:, i]))
@@ -127,7 +127,8 @@ class IpoptPlanner(Planner):
         opts = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.tol": tol, "ipopt.max_iter": max_iter,
             "ipopt.hessian_approximation": "limited-memory", "ipopt.sb": "yes",
-            "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
+            "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
         }
         self._solver = ca.nlpsol("ftocp_dcbf", "ipopt", nlp, opts)
         self._nx, self._nu = n * (N + 1), m * N

@@ -159,7 +159,7 @@ class RTIPlanner(Planner):
 
         # Cost: 0.5 z'Pz + q'z with P constant (weights), q depending on goal and u_prev.
         w = np.concatenate([np.tile(s.state_weights(), N), s.state_weights(terminal=True)])
-        diag = np.concatenate([2.0 * w, np.full(self.nu, 2.0 * s.r), np.zeros(self.ns)])
+        diag = np.concatenate([2.0 * w, np.full(self.nu, 2.0 * s.r), np.full(self.ns, 2.0 * s.slack_quadratic)])
         P = sp.diags(diag).tolil()
         if s.r_rate > 0:
             for i in range(N):

@@ -7,12 +7,13 @@ Decision variables, in this order (the ``Layout``):
 
 Problem (paper Sec. III, FTOCP+DCBF; alpha = 0 gives the state-constrained FTOCP):
     min  sum_i (xi_i - x_g)' Q (xi_i - x_g) + nu_i' R nu_i + r_rate ||nu_i - nu_{i-1}||^2
-         + (xi_N - x_g)' Q_N (xi_N - x_g) + slack_penalty * sum(s)
+         + (xi_N - x_g)' Q_N (xi_N - x_g) + slack_penalty * sum(s) + slack_quadratic * ||s||^2
     s.t. xi_0 = x_k,  xi_{i+1} = F(xi_i, nu_i),  u_lower <= nu_i <= u_upper,  s >= 0,
          h_j(p(xi_{i+1}), t_k + (i+1) dt) - alpha h_j(p(xi_i), t_k + i dt) + s_ij >= 0,
          [terminal set]  h_j(p(xi_N), t_k + N dt) - terminal_margin + s_term >= 0.
 The L1 slack is an exact penalty: for slack_penalty above the largest DCBF multiplier the
-slack is zero whenever the DCBF rows are feasible. nu_{-1} is the previously applied input.
+slack is zero whenever the DCBF rows are feasible. The small quadratic term does not change
+that (its gradient is 0 at s = 0) but keeps OSQP's ADMM converging when slack is active. nu_{-1} is the previously applied input.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ class MPCSpec:
     q_terminal: float = 50.0
     r_rate: float = 0.0
     slack_penalty: float = 1e4
+    slack_quadratic: float = 1e3
     slack_tol: float = 1e-4
     terminal_margin: float | None = None
     num_h: int = 1
@@ -73,7 +75,7 @@ class MPCSpec:
             raise InputError(f"input box [{lo.tolist()}, {hi.tolist()}] must contain 0 (the stop command)")
         object.__setattr__(self, "u_lower", lo)
         object.__setattr__(self, "u_upper", hi)
-        for name in ("q_pos", "q_other", "r", "q_terminal", "r_rate", "slack_tol"):
+        for name in ("q_pos", "q_other", "r", "q_terminal", "r_rate", "slack_tol", "slack_quadratic"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"{name} must be a finite weight >= 0, got {v!r}")

@@ -1,0 +1,117 @@
+"""``go2-safety bench mpc``: SQP-RTI (OSQP) vs IPOPT on the Go2 velocity ROM.
+
+Scene: the default 3.6 m arena on a 120 x 120 grid at 0.03 m, walls as the h = 0 border,
+one disk obstacle (radius ``OBSTACLE_RADIUS``, already buffered by the robot footprint)
+rolling at 3 m/s along a horizontal line 0.1 m below the goal (so its disk covers the goal
+as it passes; exactly through the goal the scene is mirror-symmetric and a local method
+cannot pick a side), entering from the left edge and leaving at the right, once every
+2.5 s (4 passes in 10 s). The Poisson h is solved by ``poisson_h``
+for every 0.05 s slice of the run (plus the horizon) and queried as a ``SafetyField``.
+Robot: 2-D single integrator, N = 20, dt = 0.05 s, |v| <= 1.5 m/s per axis, alpha = 0.8,
+starting at the goal; 200 closed-loop steps per backend.
+
+Keys: rti_median_ms, rti_p99_ms (every step, the cold first step included), ipopt_median_ms,
+speedup (IPOPT median / RTI median), cost_rel_diff (closed-loop cost), min_h (over both
+runs), plus context (first-step time, statuses, OSQP iterations, field build time).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from go2_safety.config import ArenaConfig, ControllerConfig, PoissonConfig
+from go2_safety.planning.factory import spec_from_config
+from go2_safety.planning.mpc_ipopt import IpoptPlanner
+from go2_safety.planning.mpc_osqp import RTIPlanner
+from go2_safety.planning.problem import stage_costs
+from go2_safety.planning.simulate import simulate
+
+OBSTACLE_RADIUS = 0.45  # ball (~0.12 m) + Go2 footprint buffer, yaw-conservative [m]
+OBSTACLE_SPEED = 3.0  # [m/s]
+PATH_OFFSET = -0.10  # obstacle path y - goal y [m]
+FIRST_PASS = 0.5  # first entry of the obstacle [s]
+PASS_PERIOD = 2.5  # time between passes [s]
+
+
+def obstacle_centers(times: np.ndarray, arena: ArenaConfig) -> np.ndarray:
+    """Centre (K, 2) [m] of the obstacle at ``times`` (K,) [s] (NaN while it is off the grid).
+
+    A pass every ``PASS_PERIOD`` s from ``FIRST_PASS`` s on: the obstacle enters across the
+    left edge of the grid and leaves across the right edge at ``OBSTACLE_SPEED``.
+    """
+    t = np.asarray(times, dtype=np.float64) - FIRST_PASS
+    x0 = arena.origin[0] - OBSTACLE_RADIUS
+    length = arena.size[0] + 2.0 * OBSTACLE_RADIUS
+    s = np.mod(t, PASS_PERIOD) * OBSTACLE_SPEED
+    x = np.where((t >= 0) & (s <= length), x0 + s, np.nan)
+    return np.c_[x, np.full_like(x, arena.goal[1] + PATH_OFFSET)]
+
+
+def occupancy_stack(times: np.ndarray, arena: ArenaConfig) -> np.ndarray:
+    """Buffered occupancy (K, rows, cols) (True = occupied) of the obstacle at ``times``."""
+    rows, cols = arena.shape
+    res = arena.resolution
+    xc = arena.origin[0] + (np.arange(cols) + 0.5) * res
+    yc = arena.origin[1] + (rows - 1 - np.arange(rows) + 0.5) * res  # row 0 = top (largest y)
+    X, Y = np.meshgrid(xc, yc)
+    c = np.nan_to_num(obstacle_centers(times, arena), nan=1e6)
+    return (X[None] - c[:, 0, None, None]) ** 2 + (Y[None] - c[:, 1, None, None]) ** 2 <= OBSTACLE_RADIUS**2
+
+
+def poisson_field(times: np.ndarray, arena: ArenaConfig):
+    """(h, label): the poisson_h SafetyField with one slice per time in ``times`` (uniform
+    spacing), or, when poisson_h is not installed, the labelled scipy fallback."""
+    dt = float(times[1] - times[0])
+    occ = occupancy_stack(times, arena)
+    try:
+        from poisson_h.builder import SafetyFieldBuilder
+        from poisson_h.geometry import GridGeometry
+    except ModuleNotFoundError:
+        from go2_safety.planning.grid_fallback import GridSafetyField, solve_slice
+
+        cache: dict[bytes, np.ndarray] = {}
+        slices = np.stack([cache.setdefault(o.tobytes(), solve_slice(o, arena.resolution)) if o.tobytes() not in cache
+                           else cache[o.tobytes()] for o in occ])
+        return GridSafetyField(slices, arena.origin, arena.resolution, float(times[0]), dt), "FALLBACK scipy grid h"
+    builder = SafetyFieldBuilder(GridGeometry.from_arena(arena), None, PoissonConfig(slice_dt=dt))
+    return builder.step_buffered(occ, float(times[0])), "poisson_h SafetyField"
+
+
+def bench_mpc(steps: int = 200) -> dict:
+    arena = ArenaConfig()
+    cfg = ControllerConfig(horizon=20, dt=0.05, v_max=1.5, alpha=0.8)
+    spec = spec_from_config(cfg)
+    times = cfg.dt * np.arange(steps + cfg.horizon + 2)
+    t0 = time.perf_counter()
+    h, label = poisson_field(times, arena)
+    build_s = time.perf_counter() - t0
+    goal = np.asarray(arena.goal)
+    x0 = goal.copy()
+    out: dict = {}
+    runs = {}
+    for name, planner in (("rti", RTIPlanner(spec)), ("ipopt", IpoptPlanner(spec))):
+        tr = simulate(planner, x0, h, goal, steps)
+        runs[name] = tr
+        out[f"{name}_cost"] = float(stage_costs(spec, tr.xs, tr.us, goal).sum())
+        out[f"{name}_statuses"] = {s: tr.status.count(s) for s in sorted(set(tr.status))}
+        out[f"{name}_min_h"] = float(tr.h.min())
+    rt, it = runs["rti"].solve_time_s, runs["ipopt"].solve_time_s
+    result = {
+        "rti_median_ms": float(np.median(rt) * 1e3),
+        "rti_p99_ms": float(np.percentile(rt, 99) * 1e3),
+        "ipopt_median_ms": float(np.median(it) * 1e3),
+        "speedup": float(np.median(it) / np.median(rt)),
+        "cost_rel_diff": abs(out["rti_cost"] - out["ipopt_cost"]) / out["ipopt_cost"],
+        "min_h": min(out["rti_min_h"], out["ipopt_min_h"]),
+        "rti_first_step_ms": float(rt[0] * 1e3),
+        "rti_p99_ms_after_first": float(np.percentile(rt[1:], 99) * 1e3),
+        "rti_max_ms": float(rt.max() * 1e3),
+        "steps": steps,
+        "horizon": cfg.horizon,
+        "field": f"{label} {arena.shape[0]}x{arena.shape[1]}, {len(times)} slices at {cfg.dt} s",
+        "field_build_s": build_s,
+    }
+    result.update(out)
+    return result
