@@ -9,7 +9,8 @@ Two ways to drive it, sharing all code:
   at which they arrive, so a closed loop over real loopback Zenoh is deterministic when the
   caller waits (:meth:`wait_received`) for each request before advancing.
 
-Requests that are not valid CDR are counted in ``malformed`` and ignored. Requests that
+Requests that are not valid CDR (or Moves without valid JSON) are counted in ``malformed``
+and ignored. Requests that
 expect a reply (everything but Move) get a Response_ with code 0 on the response key.
 """
 
@@ -22,12 +23,16 @@ import time
 import zenoh
 
 from bridge.clock import Clock, MonotonicClock
-from bridge.codec import WireError, decode_request, encode
+from bridge.codec import decode_request, encode
 from bridge.dynamics import Go2Dynamics, SimTruth
 from bridge.idl import Request_, Response_, ResponseHeader_, ResponseStatus_
-from bridge.transport import command_publisher, open_session, resolve_keys, session_config, state_publisher
+from bridge.requests import Api, parse_move
+from bridge.transport import (
+    bridge_section, command_publisher, open_session, resolve_keys, session_config, state_publisher,
+)
+from go2_safety.config import Config
 from go2_safety.config.bridge import BridgeConfig
-from go2_safety.errors import BridgeError
+from go2_safety.errors import BridgeError, InputError
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +41,7 @@ class SimGo2:
     """A simulated Go2 behind zenoh-bridge-dds (keys from ``config``).
 
     Args:
-        config: the bridge section; ``config.sim`` holds the dynamics.
+        config: the bridge section (or the whole Config); ``config.sim`` holds the dynamics.
         endpoint: Zenoh endpoint to listen on (default: ``config.listen``, else the
             endpoints the bridge connects to, so the default configs meet on loopback).
         connect: endpoints to connect to instead of / besides listening.
@@ -46,14 +51,14 @@ class SimGo2:
 
     def __init__(
         self,
-        config: BridgeConfig,
+        config: BridgeConfig | Config,
         endpoint: str | None = None,
         *,
         connect: tuple[str, ...] = (),
         clock: Clock | None = None,
         initial_pose: tuple[float, float, float] | None = None,
     ) -> None:
-        self.config = config
+        self.config = config = bridge_section(config)
         self.clock = clock or MonotonicClock()
         self.keys = resolve_keys(config)
         self.dynamics = Go2Dynamics(config.sim, t0=self.clock.now(), pose=initial_pose)
@@ -66,10 +71,10 @@ class SimGo2:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if endpoint is not None:
-            listen: tuple[str, ...] = (endpoint,)
+            self.listen: tuple[str, ...] = (endpoint,)
         else:
-            listen = () if connect else (config.listen or config.connect)
-        self.session = open_session(session_config(config, listen=listen, connect=connect, mode="peer"))
+            self.listen = () if connect else (config.listen or config.connect)
+        self.session = open_session(session_config(config, listen=self.listen, connect=connect, mode="peer"))
         try:
             self._state_pub = state_publisher(self.session, self.keys.state)
             self._response_pub = command_publisher(self.session, self.keys.response)
@@ -86,7 +91,9 @@ class SimGo2:
     def _on_request(self, sample: zenoh.Sample) -> None:
         try:
             request = decode_request(sample.payload.to_bytes())
-        except WireError as err:
+            if request.header.identity.api_id == Api.MOVE:
+                parse_move(request)
+        except InputError as err:  # WireError or a Move whose JSON is not {"x", "y", "z"}
             with self._cond:
                 self.malformed += 1
             log.debug("simulated Go2 ignores a malformed request: %s", err)
@@ -94,11 +101,15 @@ class SimGo2:
         with self._cond:
             t = self.clock.now() if self._realtime else self.dynamics.t
             self.dynamics.receive(request, t)
-            self.received += 1
             self.last_request = request
-            self._cond.notify_all()
         for fn in self._listeners:
-            fn(request, t)
+            try:
+                fn(request, t)
+            except Exception:  # a listener must not take the robot down
+                log.exception("simulated Go2: request listener failed")
+        with self._cond:
+            self.received += 1
+            self._cond.notify_all()
         if not request.header.policy.noreply:
             header = ResponseHeader_(identity=request.header.identity, status=ResponseStatus_(code=0))
             self._response_pub.put(encode(Response_(header=header, data="", binary=[])))

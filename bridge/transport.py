@@ -27,7 +27,15 @@ KEY_PRESETS: dict[str, tuple[str, str, str]] = {
     "zenoh-bridge-dds": ("rt/api/sport/request", "rt/api/sport/response", "rt/sportmodestate"),
     "zenoh-bridge-ros2dds": ("api/sport/request", "api/sport/response", "sportmodestate"),
 }
-_ALL_INTERFACES = ("0.0.0.0", "[::]", "::")
+_ALL_INTERFACES = ("0.0.0.0", "[::]", "::", "")
+
+
+def bridge_section(config) -> BridgeConfig:
+    """The bridge section of a whole :class:`~go2_safety.config.Config`, or a BridgeConfig as is."""
+    section = getattr(config, "bridge", config)
+    if not isinstance(section, BridgeConfig):
+        raise ConfigError(f"expected a Config or BridgeConfig, got {type(config).__name__}")
+    return section
 
 
 @dataclass(frozen=True)

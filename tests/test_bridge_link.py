@@ -168,9 +168,12 @@ def test_malformed_requests_are_counted_by_the_simulated_robot(stack):
     with zenoh.open(session_config(loop.link.config)) as s:  # a third peer
         pub = s.declare_publisher(loop.link.keys.request)
         assert wait_until(lambda: pub.matching_status.matching, 10.0)
-        for payload in (b"", b"\x00\x01\x00\x00\x01", b"garbage!" * 10):
+        bad_move = loop.link.requests.move(0.1, 0.0, 0.0)
+        bad_move.parameter = '{"x": "fast"}'
+        for payload in (b"", b"\x00\x01\x00\x00\x01", b"garbage!" * 10, encode(bad_move)):
             pub.put(payload)
-        assert wait_until(lambda: loop.sim.malformed == 3, 10.0)
+        assert wait_until(lambda: loop.sim.malformed == 4, 10.0)
+        assert loop.sim.received == before
         pub.put(encode(loop.link.requests.move(0.1, 0.0, 0.0)))
         assert loop.sim.wait_received(before + 1, 10.0)
 
@@ -186,8 +189,9 @@ def test_non_finite_command_stops(stack):
 
 
 def test_leaving_the_context_sends_stop_move(stack):
+    from go2_safety.config import Config
     ep = loopback()
-    cfg = BridgeConfig(connect=(ep,))
+    cfg = Config(bridge=BridgeConfig(connect=(ep,)))  # the whole Config is accepted too
     sim = stack.enter_context(SimGo2(cfg, endpoint=ep))
     rec = Recorder(sim)
     with Go2Link(cfg) as link:
@@ -198,6 +202,7 @@ def test_leaving_the_context_sends_stop_move(stack):
 def test_signal_sends_stop_move(stack):
     loop, rec, _ = lockstep_pair(stack, BridgeConfig())
     link = loop.link
+    previous = signal.getsignal(signal.SIGTERM)
     link.install_signal_handlers()
     with pytest.raises(SystemExit):
         os.kill(os.getpid(), signal.SIGTERM)
@@ -205,7 +210,7 @@ def test_signal_sends_stop_move(stack):
     assert link.stop_reason.message == "signal SIGTERM"
     assert wait_until(lambda: rec.snapshot()[-1][2] == Api.STOP_MOVE, 10.0)
     link.close()
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) is previous  # handlers restored on close
 
 
 def test_realtime_sim_publishes_the_full_516_byte_state(stack):
@@ -266,8 +271,21 @@ def test_can_estop_press_makes_damp_arrive_within_50ms_and_latches(stack):
     released = can.Message(arbitration_id=cfg.estop.arbitration_id, data=[0] * 8, is_extended_id=False)
     task = dev.send_periodic(released, cfg.estop.period_s)
     stack.callback(task.stop)
-    assert wait_until(lambda: not link.estop._pressed, 10.0)
+    assert wait_until(lambda: not link.estop.pressed, 10.0)
     assert link.stop_reason.kind == "estop"
+    link.reset_estop()
+    # pressed again right after the reset (before the link's next tick): Damp again at once
+    n_damp = sum(1 for it in rec.snapshot() if it[2] == Api.DAMP)
+    task.stop()
+    t_press = time.monotonic()
+    dev.send(pressed)
+    assert wait_until(lambda: sum(1 for it in rec.snapshot() if it[2] == Api.DAMP) > n_damp, 10.0)
+    again = [it for it in rec.snapshot() if it[2] == Api.DAMP][n_damp]
+    assert again[1] - t_press <= 0.050
+    dev.send(released)
+    task = dev.send_periodic(released, cfg.estop.period_s)
+    stack.callback(task.stop)
+    assert wait_until(lambda: not link.estop.pressed, 10.0)
     link.reset_estop()
     link.submit(0.3, 0.0, link.clock.now())
     assert wait_until(lambda: link.stop_reason is None, 10.0)
@@ -281,3 +299,99 @@ def test_can_heartbeat_loss_damps(stack):
     assert "heartbeat lost" in link.stop_reason.message
     with pytest.raises(BridgeError, match="heartbeat"):
         link.reset_estop()
+
+
+def _closed_loop_trace(stack, cfg: BridgeConfig, steps: int = 90):
+    loop, rec, _ = lockstep_pair(stack, cfg, pose=(0.5, 0.5, 0.3))
+    out = []
+    for k in range(steps):
+        s = loop.link.latest_state()
+        # a simple world-frame P controller toward (1.0, 0.8), as a planner would command
+        loop.link.submit(1.5 * (1.0 - s.x), 1.5 * (0.8 - s.y), loop.clock.now())
+        out.append(loop.step(DT))
+    return out
+
+
+def test_lockstep_closed_loop_is_deterministic(stack):
+    cfg = BridgeConfig()
+    with contextlib.ExitStack() as a:
+        first = _closed_loop_trace(a, cfg)
+    with contextlib.ExitStack() as b:
+        second = _closed_loop_trace(b, cfg)
+    assert [tr.t - first[0].t for tr in first] == [tr.t - second[0].t for tr in second]
+    assert [(tr.x, tr.y, tr.yaw, tr.vx, tr.vy) for tr in first] == [(tr.x, tr.y, tr.yaw, tr.vx, tr.vy) for tr in second]
+    assert math.hypot(first[-1].x - 1.0, first[-1].y - 0.8) < 0.1  # and it does converge
+
+
+@pytest.mark.parametrize("preset, scope, mode", [("zenoh-bridge-ros2dds", "go2a", "peer"), ("zenoh-bridge-dds", "", "client")])
+def test_presets_scope_and_client_mode_over_the_wire(stack, preset, scope, mode):
+    cfg = BridgeConfig(key_preset=preset, scope=scope, mode=mode)
+    loop, rec, _ = lockstep_pair(stack, cfg)
+    loop.link.submit(0.2, 0.0, loop.clock.now())
+    loop.step(DT)
+    assert rec.snapshot()[-1][3] is not None and loop.link.stop_reason is None
+
+
+def test_state_without_path_point_on_the_wire(stack):
+    from bridge.idl import SportModeStateNoPath_
+    loop, rec, _ = lockstep_pair(stack, BridgeConfig())
+    msg = SportModeStateNoPath_()
+    msg.position = [3.0, 1.0, 0.0]
+    payload = encode(msg)
+    assert len(payload) == 236
+    seq = loop.link.state_seq
+    loop.sim.session.put(loop.link.keys.state, payload)
+    assert loop.link.wait_state(seq + 1, 10.0)
+    assert (loop.link.latest_state().x, loop.link.latest_state().y) == (3.0, 1.0)
+    assert loop.link.malformed_states == 0
+
+
+def test_stale_state_stops_and_stop_move_repeats_while_stopped(stack):
+    cfg = BridgeConfig(state_stale_s=0.2, stop_resend_s=0.5, stale_s=10.0)
+    loop, rec, _ = lockstep_pair(stack, cfg)
+    link, clock = loop.link, loop.clock
+    link.submit(0.3, 0.0, clock.now())
+    loop.step(0.01)
+    t_state = clock.now()  # the last state the robot publishes
+    stops, zeros = [], []
+    for _ in range(120):  # 1.2 s: the robot receives requests but publishes no state
+        now = clock.now()
+        sent = link.tick(now)
+        stops += [now for r in sent if r.header.identity.api_id == Api.STOP_MOVE]
+        zeros += [now for r in sent if r.header.identity.api_id == Api.MOVE and parse_move(r) == (0.0, 0.0, 0.0)]
+        clock.advance(0.01)
+    assert cfg.state_stale_s < zeros[0] - t_state <= cfg.state_stale_s + 0.011  # the first tick past the limit
+    assert stops[0] == zeros[0]
+    assert all(b - a == pytest.approx(0.01) for a, b in zip(zeros, zeros[1:]))  # Move(0,0,0) every tick
+    assert len(stops) >= 2 and all(b - a == pytest.approx(cfg.stop_resend_s, abs=0.011) for a, b in zip(stops, stops[1:]))
+    assert wait_until(lambda: sum(it[2] == Api.STOP_MOVE for it in rec.snapshot()) >= len(stops), 10.0)
+    assert link.stop_reason.kind == "stale_state"
+
+
+def test_non_finite_state_stops(stack):
+    from bridge.codec import RobotState
+    loop, rec, _ = lockstep_pair(stack, BridgeConfig())
+    link = loop.link
+    link.submit(0.3, 0.0, loop.clock.now())
+    loop.step(DT)
+    assert link.stop_reason is None
+    seq = link.state_seq
+    bad = RobotState(stamp=1.0, x=math.nan, y=0.0, yaw=0.0, vx=0.0, vy=0.0, yaw_speed=0.0)
+    loop.sim.session.put(link.keys.state, encode(bad.to_msg()))
+    assert link.wait_state(seq + 1, 10.0)
+    link.tick(loop.clock.now())
+    assert link.stop_reason.kind == "nonfinite_state"
+
+
+def test_requests_travel_with_real_time_priority_drop_and_express(stack):
+    loop, rec, _ = lockstep_pair(stack, BridgeConfig())
+    samples = []
+    loop.sim.session.declare_subscriber(loop.link.keys.request, samples.append)  # beside the robot's own
+    loop.link.submit(0.1, 0.0, loop.clock.now())
+    loop.step(DT)
+    assert wait_until(lambda: bool(samples), 10.0)
+    smp = samples[-1]
+    assert smp.priority == zenoh.Priority.REAL_TIME
+    assert smp.congestion_control == zenoh.CongestionControl.DROP
+    assert smp.express is True
+    assert len(smp.payload.to_bytes()) == len(encode(loop.link.requests.move(0.1, 0.0, 0.0)))

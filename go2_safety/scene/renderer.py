@@ -1,7 +1,8 @@
 """Overhead-camera renderer of the dodgeball scene (OpenCV drawing, numpy ray casting).
 
 The static part (floor texture, lighting, walls, ramp) is drawn once. Each frame copies
-it, draws the robot (dark grey box with a yellow head marker) and the red ball, adds
+it, draws the red ball and then the robot (dark grey box with a yellow head marker; it
+hides the part of the ball behind it, also in the ball's ground-truth mask), adds
 sensor noise and encodes JPEG. The ball is ray cast exactly: a pixel's coverage is the
 anti-aliased fraction of its ray that hits the sphere, averaged over sub-samples of the
 exposure (motion blur along the velocity). The frame is stamped at mid-exposure.
@@ -48,8 +49,8 @@ class FrameTruth:
     robot_pose: np.ndarray  # (3,) x, y, yaw
     robot_velocity: np.ndarray  # (3,) vx, vy, wz
     ball_center_px: np.ndarray  # (2,) projection of the ball centre
-    ball_centroid_px: np.ndarray | None  # (2,) coverage-weighted centroid of the drawn ball; None if unseen
-    ball_mask: np.ndarray  # (H, W) bool, coverage >= 0.5
+    ball_centroid_px: np.ndarray | None  # (2,) coverage-weighted centroid of the visible ball; None if unseen
+    ball_mask: np.ndarray  # (H, W) bool, visible coverage >= 0.5
     robot_mask: np.ndarray  # (H, W) bool
     floor_homography: np.ndarray  # (3, 3) undistorted pixel -> floor (z = 0)
 
@@ -93,33 +94,37 @@ class SceneRenderer:
         gain = 1.0 - rc.vignetting * (u * u + v * v) / 2.0 + rc.light_gradient * 0.5 * u
         return gain.astype(np.float32)
 
-    def _floor_texture(self) -> np.ndarray:
-        """Floor image in world coordinates at 5 mm/px and the homography from it to the image."""
-        sc, rng = self.scenario, np.random.default_rng(self.scenario.render.seed)
-        res, pad = 0.005, 3.0
+    def _floor_texture(self) -> tuple[np.ndarray, np.ndarray]:
+        """Floor image in world coordinates at 6 mm/px over the visible floor, and the homography from it to the image."""
+        sc, cam, rng = self.scenario, self.camera, np.random.default_rng(self.scenario.render.seed)
+        res, tile = 0.006, 0.6
         xmin, ymin, xmax, ymax = sc.safe_region
-        x0, y0 = xmin - pad, ymin - pad
-        n = int(round((max(xmax - xmin, ymax - ymin) + 2 * pad) / res))
-        jj, ii = np.meshgrid(np.arange(n), np.arange(n))
-        x, y = x0 + (jj + 0.5) * res, y0 + (n - 1 - ii + 0.5) * res
-        tile = 0.6
+        corners = np.array([[0, 0], [cam.width, 0], [0, cam.height], [cam.width, cam.height]], float)
+        h = np.column_stack([corners, np.ones(4)]) @ cam.pixel_to_plane_homography(0.0).T
+        seen = h[:, :2] / h[:, 2:3] if np.all(h[:, 2] > 0) else np.full((4, 2), np.nan)
+        lo = np.nan_to_num(np.maximum(np.nanmin(seen, axis=0), [xmin - 4.0, ymin - 4.0]) - 0.1, nan=xmin - 4.0)
+        hi = np.nan_to_num(np.minimum(np.nanmax(seen, axis=0), [xmax + 4.0, ymax + 4.0]) + 0.1, nan=xmax + 4.0)
+        x0, y0 = float(lo[0]), float(lo[1])
+        nx, ny = int(math.ceil((hi[0] - x0) / res)), int(math.ceil((hi[1] - y0) / res))
+        jj, ii = np.meshgrid(np.arange(nx, dtype=np.float32), np.arange(ny, dtype=np.float32))
+        x, y = x0 + (jj + 0.5) * res, y0 + (ny - 1 - ii + 0.5) * res
         tx, ty = np.floor((x - xmin) / tile).astype(int), np.floor((y - ymin) / tile).astype(int)
-        shade = rng.normal(0.0, 6.0, size=(64, 64))[tx % 64, ty % 64]
+        shade = rng.normal(0.0, 6.0, size=(64, 64)).astype(np.float32)[tx % 64, ty % 64]
         seam = (np.minimum((x - xmin) % tile, (y - ymin) % tile) < 0.006)
         inside = (x > xmin) & (x < xmax) & (y > ymin) & (y < ymax)
-        base = np.where(inside[..., None], np.array(FLOOR_BGR, float), np.array(OUTSIDE_BGR, float))
-        img = base + (shade * inside)[..., None] - 25.0 * (seam & inside)[..., None]
-        grain = cv2.GaussianBlur(rng.normal(0.0, 10.0, size=(n, n)).astype(np.float32), (0, 0), 1.2)
-        img = np.clip(img + grain[..., None], 0, 255).astype(np.uint8)
-        # texture pixel (j, i) -> world (x, y): x = x0 + (j + 0.5) res, y = y0 + (n - 0.5 - i) res
-        tex_to_world = np.array([[res, 0.0, x0 + 0.5 * res], [0.0, -res, y0 + (n - 0.5) * res], [0.0, 0.0, 1.0]])
+        base = np.where(inside[..., None], np.array(FLOOR_BGR, np.float32), np.array(OUTSIDE_BGR, np.float32))
+        grain = cv2.GaussianBlur(rng.normal(0.0, 10.0, size=(ny, nx)).astype(np.float32), (0, 0), 1.0)
+        img = base + (shade * inside - 25.0 * (seam & inside) + grain)[..., None]
+        img = np.clip(img, 0, 255).astype(np.uint8)
+        # texture pixel (j, i) -> world (x, y): x = x0 + (j + 0.5) res, y = y0 + (ny - 0.5 - i) res
+        tex_to_world = np.array([[res, 0.0, x0 + 0.5 * res], [0.0, -res, y0 + (ny - 0.5) * res], [0.0, 0.0, 1.0]])
         return img, self.camera.plane_to_pixel_homography(0.0) @ tex_to_world
 
     def _fill_solid(self, img: np.ndarray, points: np.ndarray, top: np.ndarray, side_bgr, top_bgr) -> None:
         """Draw a convex solid: its projected hull in the side colour, then its top face."""
-        hull = cv2.convexHull(np.round(self.camera.project(points) * 16).astype(np.int32))
+        hull = cv2.convexHull(np.round(self.camera.project(points, distort=False) * 16).astype(np.int32))
         cv2.fillConvexPoly(img, hull, side_bgr, cv2.LINE_AA, shift=4)
-        face = np.round(self.camera.project(top) * 16).astype(np.int32)
+        face = np.round(self.camera.project(top, distort=False) * 16).astype(np.int32)
         cv2.fillConvexPoly(img, face, top_bgr, cv2.LINE_AA, shift=4)
 
     def _draw_background(self) -> np.ndarray:
@@ -135,7 +140,7 @@ class SceneRenderer:
         self._fill_solid(img, wedge, ramp, RAMP_SIDE_BGR, RAMP_TOP_BGR)
         for k in range(1, 6):  # plank seams across the slope
             a, b = ramp[0] + (ramp[3] - ramp[0]) * k / 6, ramp[1] + (ramp[2] - ramp[1]) * k / 6
-            pa, pb = np.round(cam.project(np.vstack([a, b])) * 16).astype(np.int32)
+            pa, pb = np.round(cam.project(np.vstack([a, b]), distort=False) * 16).astype(np.int32)
             cv2.line(img, tuple(pa), tuple(pb), RAMP_SIDE_BGR, 1, cv2.LINE_AA, shift=4)
         for x0, y0, x1, y1 in walls:
             box = _box_corners((x0 + x1) / 2, (y0 + y1) / 2, 0.0, x1 - x0, y1 - y0, 0.0, hw)
@@ -157,13 +162,13 @@ class SceneRenderer:
     def _draw_robot(self, img: np.ndarray, mask: np.ndarray, pose: np.ndarray) -> None:
         L, W, Ht = self.scenario.robot_size
         box = _box_corners(pose[0], pose[1], pose[2], L, W, 0.0, Ht)
-        hull = cv2.convexHull(np.round(self.camera.project(box) * 16).astype(np.int32))
+        hull = cv2.convexHull(np.round(self.camera.project(box, distort=False) * 16).astype(np.int32))
         cv2.fillConvexPoly(img, hull, ROBOT_SIDE_BGR, cv2.LINE_AA, shift=4)
         cv2.fillConvexPoly(mask, hull, 1, cv2.LINE_8, shift=4)
-        top = np.round(self.camera.project(box[4:]) * 16).astype(np.int32)
+        top = np.round(self.camera.project(box[4:], distort=False) * 16).astype(np.int32)
         cv2.fillConvexPoly(img, top, ROBOT_TOP_BGR, cv2.LINE_AA, shift=4)
         head = np.array([[pose[0] + 0.32 * L * math.cos(pose[2]), pose[1] + 0.32 * L * math.sin(pose[2]), Ht]])
-        hp = self.camera.project(head)[0]
+        hp = self.camera.project(head, distort=False)[0]
         rad = 0.06 * self.camera.focal / (self.camera.C[2] - Ht)
         cv2.circle(img, tuple(np.round(hp * 16).astype(int)), int(round(rad * 16)), ROBOT_MARKER_BGR, -1,
                    cv2.LINE_AA, shift=4)
@@ -174,7 +179,7 @@ class SceneRenderer:
         f = cam.focal
         depth = cam.C[2] - pos[2]
         rad_px = f * r / max(depth - r, 1e-3)
-        blur_px = f * float(np.linalg.norm(vel[:2])) * te / max(depth, 1e-3)
+        blur_px = f * float(np.linalg.norm(vel)) * te / max(depth, 1e-3)
         n = int(np.clip(math.ceil(blur_px / 0.5), 1, 24)) if te > 0 else 1
         taus = (np.arange(n) + 0.5) / n * te - 0.5 * te if n > 1 else np.zeros(1)
         centres = pos[None, :] + taus[:, None] * vel[None, :]
@@ -214,9 +219,11 @@ class SceneRenderer:
         cam = self.camera
         img = self.background.copy()
         robot_mask = np.zeros((cam.height, cam.width), np.uint8)
-        self._draw_robot(img, robot_mask, state.robot_pose)
         ball = self._draw_ball(img, state.ball_position, state.ball_velocity)
+        # the robot's body (0.4 m tall) is nearer the camera than the ball wherever their images overlap
+        self._draw_robot(img, robot_mask, state.robot_pose)
         cover, u0, v0 = ball if ball is not None else (np.zeros((0, 0), np.float32), 0, 0)
+        cover = cover * (1 - robot_mask[v0:v0 + cover.shape[0], u0:u0 + cover.shape[1]])
         if self._maps is not None:
             full = np.zeros((cam.height, cam.width), np.float32)
             full[v0:v0 + cover.shape[0], u0:u0 + cover.shape[1]] = cover
