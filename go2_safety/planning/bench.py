@@ -1,6 +1,7 @@
 """``go2-safety bench mpc``: SQP-RTI (OSQP) vs IPOPT on the Go2 velocity ROM.
 
-Scene: the default 3.6 m arena on a 120 x 120 grid at 0.03 m, walls as the h = 0 border,
+Scene: the default 3.6 m arena on a 120 x 120 grid at 0.03 m, walls (occupied cells) around
+the safe region,
 one disk obstacle (radius ``OBSTACLE_RADIUS``, already buffered by the robot footprint)
 rolling at 3 m/s along a horizontal line 0.1 m below the goal (so its disk covers the goal
 as it passes; exactly through the goal the scene is mirror-symmetric and a local method
@@ -50,33 +51,41 @@ def obstacle_centers(times: np.ndarray, arena: ArenaConfig) -> np.ndarray:
 
 
 def occupancy_stack(times: np.ndarray, arena: ArenaConfig) -> np.ndarray:
-    """Buffered occupancy (K, rows, cols) (True = occupied) of the obstacle at ``times``."""
+    """Buffered occupancy (K, rows, cols) (True = occupied): the walls around the safe region
+    and the obstacle at ``times``."""
     rows, cols = arena.shape
     res = arena.resolution
     xc = arena.origin[0] + (np.arange(cols) + 0.5) * res
     yc = arena.origin[1] + (rows - 1 - np.arange(rows) + 0.5) * res  # row 0 = top (largest y)
     X, Y = np.meshgrid(xc, yc)
+    xmin, ymin, xmax, ymax = arena.safe_region
+    walls = (X < xmin) | (X > xmax) | (Y < ymin) | (Y > ymax)
     c = np.nan_to_num(obstacle_centers(times, arena), nan=1e6)
-    return (X[None] - c[:, 0, None, None]) ** 2 + (Y[None] - c[:, 1, None, None]) ** 2 <= OBSTACLE_RADIUS**2
+    ball = (X[None] - c[:, 0, None, None]) ** 2 + (Y[None] - c[:, 1, None, None]) ** 2 <= OBSTACLE_RADIUS**2
+    return ball | walls[None]
 
 
 def poisson_field(times: np.ndarray, arena: ArenaConfig):
     """(h, label): the poisson_h SafetyField with one slice per time in ``times`` (uniform
-    spacing), or, when poisson_h is not installed, the labelled scipy fallback."""
+    spacing), or, when poisson_h is not installed, the labelled scipy fallback. Identical
+    occupancy slices (no obstacle on the grid, repeated passes) are solved once."""
     dt = float(times[1] - times[0])
     occ = occupancy_stack(times, arena)
+    keys = [o.tobytes() for o in occ]
+    unique = list(dict.fromkeys(keys))
+    first = {k: keys.index(k) for k in unique}
+    index = np.array([unique.index(k) for k in keys])
+    stack = occ[[first[k] for k in unique]]
     try:
-        from poisson_h.builder import SafetyFieldBuilder
-        from poisson_h.geometry import GridGeometry
+        from poisson_h import GridGeometry, SafetyField, SafetyFieldBuilder
     except ModuleNotFoundError:
         from go2_safety.planning.grid_fallback import GridSafetyField, solve_slice
 
-        cache: dict[bytes, np.ndarray] = {}
-        slices = np.stack([cache.setdefault(o.tobytes(), solve_slice(o, arena.resolution)) if o.tobytes() not in cache
-                           else cache[o.tobytes()] for o in occ])
+        slices = np.stack([solve_slice(o, arena.resolution) for o in stack])[index]
         return GridSafetyField(slices, arena.origin, arena.resolution, float(times[0]), dt), "FALLBACK scipy grid h"
-    builder = SafetyFieldBuilder(GridGeometry.from_arena(arena), None, PoissonConfig(slice_dt=dt))
-    return builder.step_buffered(occ, float(times[0])), "poisson_h SafetyField"
+    geometry = GridGeometry.from_arena(arena)
+    solved = SafetyFieldBuilder(geometry, None, PoissonConfig(slice_dt=dt)).step_buffered(stack, float(times[0]))
+    return SafetyField(solved.slices[index], geometry, float(times[0]), dt), "poisson_h SafetyField"
 
 
 def bench_mpc(steps: int = 200) -> dict:

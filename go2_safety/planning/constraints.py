@@ -124,9 +124,19 @@ def as_list(h: SafetyFunction | Sequence[SafetyFunction], count: int) -> list[Sa
 
 
 def query(h: SafetyFunction, points: Array, t: ArrayLike, gradient: bool = True) -> tuple[Array, Array | None]:
-    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked."""
+    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked.
+
+    An h that also offers ``evaluate(points, t) -> (h, grad, dh/dt)`` (``poisson_h.SafetyField``)
+    is queried once for value and gradient instead of twice.
+    """
     m, d = points.shape
-    val = np.asarray(h.value(points, t), dtype=np.float64)
+    evaluate = getattr(h, "evaluate", None) if gradient else None
+    if callable(evaluate):
+        val, grad, _ = evaluate(points, t)
+        val, grad = np.asarray(val, dtype=np.float64), np.asarray(grad, dtype=np.float64)
+    else:
+        val = np.asarray(h.value(points, t), dtype=np.float64)
+        grad = None
     if val.shape != (m,):
         raise InputError(
             f"{type(h).__name__}.value returned shape {val.shape} for {m} points; it must return (M,) = ({m},)"
@@ -135,7 +145,8 @@ def query(h: SafetyFunction, points: Array, t: ArrayLike, gradient: bool = True)
         raise InputError(f"{type(h).__name__}.value returned NaN/inf at points {points[~np.isfinite(val)][:3].tolist()}")
     if not gradient:
         return val, None
-    grad = np.asarray(h.gradient(points, t), dtype=np.float64)
+    if grad is None:
+        grad = np.asarray(h.gradient(points, t), dtype=np.float64)
     if grad.shape != (m, d):
         raise InputError(
             f"{type(h).__name__}.gradient returned shape {grad.shape} for {m} points; it must return (M, d) = ({m}, {d})"

@@ -88,8 +88,16 @@ class _HJacobian(ca.Callback):
 class IpoptPlanner(Planner):
     """Full NLP solve of FTOCP+DCBF per step, warm started from the shifted previous solution."""
 
-    def __init__(self, spec: MPCSpec, tol: float = 1e-8, max_iter: int = 300) -> None:
+    def __init__(
+        self,
+        spec: MPCSpec,
+        tol: float = 1e-8,
+        max_iter: int = 300,
+        accept_infeasibility: float = 1e-3,
+        ipopt_options: dict | None = None,
+    ) -> None:
         self.spec = spec
+        self.accept_infeasibility = float(accept_infeasibility)
         s, mdl = spec, spec.model
         N, n, m, nh = s.horizon, mdl.n, mdl.m, s.num_h
         self._cbs = [_HCallback(f"h{j}", mdl.d, N + 1) for j in range(nh)]
@@ -124,13 +132,21 @@ class IpoptPlanner(Planner):
         self._n_eq = n * (N + 1)
         z = ca.vertcat(ca.vec(X), ca.vec(U), S)
         nlp = {"x": z, "f": J, "g": ca.vertcat(*g, *cbf), "p": par}
-        opts = {
+        base = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.tol": tol, "ipopt.max_iter": max_iter,
             "ipopt.hessian_approximation": "limited-memory", "ipopt.sb": "yes",
-            "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
-            "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
         }
-        self._solver = ca.nlpsol("ftocp_dcbf", "ipopt", nlp, opts)
+        extra = {f"ipopt.{k}": v for k, v in (ipopt_options or {}).items()}
+        # cold (a guess, no multipliers): IPOPT's usual barrier start; warm (shifted primal and
+        # dual solution of the last step): a small barrier parameter and bound push, so the
+        # solve stays at the previous active set instead of re-centring
+        cold = {**base, "ipopt.mu_init": 0.1, **extra}
+        warm = {
+            **base, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-3,
+            "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6, **extra,
+        }
+        self._cold = ca.nlpsol("ftocp_dcbf_cold", "ipopt", nlp, cold)
+        self._warm = ca.nlpsol("ftocp_dcbf_warm", "ipopt", nlp, warm)
         self._nx, self._nu = n * (N + 1), m * N
         self._lbx = np.concatenate([np.full(self._nx, -np.inf), np.tile(s.u_lower, N), np.zeros(s.n_slack)])
         self._ubx = np.concatenate([np.full(self._nx, np.inf), np.tile(s.u_upper, N), np.full(s.n_slack, np.inf)])
@@ -170,13 +186,22 @@ class IpoptPlanner(Planner):
         self._z0[:n] = xk
         args = dict(x0=self._z0, p=np.concatenate([xk, xg, self._u_prev]), lbx=self._lbx, ubx=self._ubx,
                     lbg=self._lbg, ubg=self._ubg)
+        solver = self._cold
         if self._lam_g is not None:
             args.update(lam_g0=self._lam_g, lam_x0=self._lam_x)
-        sol = self._solver(**args)
-        stats = self._solver.stats()
+            solver = self._warm
+        sol = solver(**args)
+        stats = solver.stats()
         z = np.asarray(sol["x"]).reshape(-1)
         iters = int(stats.get("iter_count", 0))
-        if not stats.get("success", False) or not np.all(np.isfinite(z)):
+        g = np.asarray(sol["g"]).reshape(-1)
+        infeas = float(np.max(np.maximum(self._lbg - g, 0.0) + np.maximum(g - self._ubg, 0.0)))
+        # on a piecewise-bilinear grid h (kinks at cell edges) L-BFGS may stall near the
+        # optimum: a feasible last iterate after max_iter is accepted, like RTI's fallback
+        usable = stats.get("success", False) or (
+            stats.get("return_status") == "Maximum_Iterations_Exceeded" and infeas <= self.accept_infeasibility
+        )
+        if not usable or not np.all(np.isfinite(z)):
             zero = np.zeros(m)
             self.reset()
             return PlanResult(
