@@ -12,6 +12,7 @@ that repeats the last known obstacles; the next good frame carries on.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,12 +25,13 @@ from go2_safety.config import Config
 from go2_safety.errors import ConfigError, InputError
 from perception.frames import Frame, FrameMonitor, FrameStatus, Payload
 from perception.geometry import CameraModel
-from perception.grid import FloorGrid, static_layer
+from perception.grid import static_layer
 from perception.occupancy import GridWarp, robot_image_mask, to_full, to_working
 from perception.segmentation import Segmenter
-from perception.segmentation.blobs import Blobs, RefinedBlob, extract_blobs, refine_blobs
+from perception.segmentation.blobs import Blob, RefinedBlob, extract_blobs, refine_blobs
 from perception.tracking import Track, associate
 from perception.velocity import ConstantVelocityKF, FlowVelocity
+from poisson_h import GridGeometry
 
 log = logging.getLogger(__name__)
 
@@ -108,14 +110,9 @@ def _read_image(path: str, monitor: FrameMonitor, what: str) -> NDArray[np.uint8
     return frame.image
 
 
-def _unrefined(found: Blobs) -> list[RefinedBlob]:
+def _unrefined(blobs: list[Blob]) -> list[RefinedBlob]:
     """Binary coverage of each blob (edge refinement off)."""
-    out = []
-    for b in found.blobs:
-        x, y, w, h = b.bbox
-        cov = (found.labels[y:y + h, x:x + w] == b.label).astype(np.float32)
-        out.append(RefinedBlob(b, x, y, cov, b.centroid))
-    return out
+    return [RefinedBlob(b, b.bbox[0], b.bbox[1], b.mask.astype(np.float32), b.centroid) for b in blobs]
 
 
 class PerceptionPipeline:
@@ -134,7 +131,7 @@ class PerceptionPipeline:
         self.scale = int(p.decode_scale)
         self.monitor = FrameMonitor(cam.width, cam.height, cam.fps, cam.stale_s, self.scale)
         self.camera = camera or CameraModel.from_config(cam)
-        self.grid = FloorGrid.from_arena(config.arena)
+        self.grid = GridGeometry.from_arena(config.arena)
         self.static_occupancy = static_layer(self.grid, config.arena.safe_region, p.static_polygons)
         self.warp = GridWarp(self.camera, self.grid, self.scale, p.obstacle_height)
         self.segmenter = segmenter
@@ -181,20 +178,18 @@ class PerceptionPipeline:
             return self._carry_over(frame, {"decode": (t1 - t0) * 1e3, "total": (t1 - t0) * 1e3})
         if frame.gap:
             log.info("perception: frame at %.3f s: %s", frame.stamp, frame.detail)
-        img = frame.image
+        img, p = frame.image, self.config.perception
         robot = None
         if robot_pose is not None:
             pose = np.asarray(robot_pose, dtype=np.float64)
             if pose.shape != (3,) or not np.all(np.isfinite(pose)):
                 raise InputError(f"robot_pose must be finite (x, y, yaw), got {robot_pose!r}")
-            fp, p = self.config.footprint, self.config.perception
-            m = p.robot_mask_margin
+            fp, m = self.config.footprint, p.robot_mask_margin
             robot = robot_image_mask(self.camera, tuple(pose), fp.length * m, fp.width * m, p.robot_height,
                                      img.shape[:2], self.scale)
         if self.segmenter is None:
             self.segmenter = self._make_segmenter(img)
         score = self.segmenter.score(img)
-        p = self.config.perception
         blobs = extract_blobs(score, self.segmenter.threshold, robot, self.min_area, p.max_obstacles)
         refined = refine_blobs(img, blobs, self.segmenter.background) if p.refine_edges else _unrefined(blobs)
         coverage = np.zeros(img.shape[:2], np.uint8)
@@ -202,11 +197,11 @@ class PerceptionPipeline:
             h, w = r.coverage.shape
             patch = coverage[r.y0:r.y0 + h, r.x0:r.x0 + w]
             np.maximum(patch, np.round(r.coverage * 255.0).astype(np.uint8), out=patch)
-        self.segmenter.update(img, (coverage >= 128) | blobs.mask, robot)
+        self.segmenter.update(img, coverage >= 128, robot)
         t2 = time.perf_counter()
         softs, centroids = self._measure(refined, img.shape[:2])
         t3 = time.perf_counter()
-        self._update_tracks(frame.stamp, softs, centroids)
+        self._update_tracks(frame.stamp, softs, centroids, [r.blob.occluded for r in refined])
         t4 = time.perf_counter()
         timings = {"decode": (t1 - t0) * 1e3, "segment": (t2 - t1) * 1e3, "grid": (t3 - t2) * 1e3,
                    "flow": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
@@ -226,7 +221,15 @@ class PerceptionPipeline:
         px = to_full(np.array([r.centroid for r in refined]), self.scale)
         return softs, self.camera.pixel_to_floor(px, height=self.config.perception.obstacle_height)
 
-    def _update_tracks(self, t: float, softs: list[NDArray[np.uint8]], centroids: NDArray[np.float64]) -> None:
+    def _update_tracks(self, t: float, softs: list[NDArray[np.uint8]], centroids: NDArray[np.float64],
+                       occluded: list[bool]) -> None:
+        """Match blobs to tracks; update each matched track's filters with its blob.
+
+        A blob touching the robot mask may be partly hidden: its centroid and mask would
+        drag both velocity estimates. A track with an established velocity (>= 3 full
+        views) then takes the centroid as a weak measurement (``perception.occluded_pos_std``),
+        skips the flow, and adds the visible part to its predicted layer.
+        """
         p = self.config.perception
         pred = np.array([tr.kf.predict(t) for tr in self.tracks]).reshape(-1, 2)
         pairs = associate(pred, centroids, p.track_gate_m)
@@ -234,10 +237,16 @@ class PerceptionPipeline:
         matched_blobs = {j for _, j in pairs}
         for i, j in pairs:
             tr = self.tracks[i]
+            tr.missed = 0
+            if occluded[j] and tr.views >= 3:
+                tr.partial = softs[j]
+                tr.kf.update(t, centroids[j], pos_std=p.occluded_pos_std)
+                tr.flow.forget()
+                continue
             tr.kf.update(t, centroids[j])
             tr.flow.update(t, softs[j])
-            tr.soft, tr.centroid, tr.stamp, tr.missed = softs[j], centroids[j], t, 0
-            tr.hits += 1
+            tr.soft, tr.centroid, tr.partial = softs[j], centroids[j], None
+            tr.views += 1
         kept = []
         for i, tr in enumerate(self.tracks):
             if i not in matched_tracks:
@@ -248,21 +257,26 @@ class PerceptionPipeline:
             if j in matched_blobs or len(kept) >= p.max_obstacles:
                 continue
             tr = Track(self._next_id, ConstantVelocityKF(p.kf_accel_std, p.kf_pos_std),
-                       FlowVelocity(self.grid.resolution, p.flow_lowpass_s), softs[j], centroids[j], t)
+                       FlowVelocity(self.grid.resolution, p.flow_lowpass_s), softs[j], centroids[j])
             tr.kf.update(t, centroids[j])
             tr.flow.update(t, softs[j])
             self._next_id += 1
             kept.append(tr)
         self.tracks = sorted(kept, key=lambda tr: tr.id)
 
+    @staticmethod
+    def _coasting(tr: Track) -> bool:
+        return tr.missed > 0 or tr.partial is not None
+
     def _layer(self, tr: Track, t: float) -> NDArray[np.bool_]:
-        """The track's layer at time t: its latest mask, shifted by the KF if it was missed."""
-        if tr.missed == 0:
+        """The track's layer at time t: its latest full view, moved by the Kalman prediction
+        when it is unseen or partly hidden (plus the visible part)."""
+        if not self._coasting(tr):
             return tr.soft >= 128
         shift = (tr.kf.predict(t) - tr.centroid) / self.grid.resolution
         m = np.float32([[1, 0, shift[0]], [0, 1, -shift[1]]])
         moved = cv2.warpAffine(tr.soft, m, self.grid.shape[::-1], flags=cv2.INTER_LINEAR)
-        return moved >= 128
+        return (moved >= 128) | (tr.partial >= 128) if tr.partial is not None else moved >= 128
 
     def _result(self, frame: Frame, coverage: NDArray[np.uint8], timings: dict[str, float]) -> PerceptionResult:
         tracks = self.tracks
@@ -283,7 +297,8 @@ class PerceptionPipeline:
             static_occupancy=self.static_occupancy,
             dynamic_layers=[self._layer(tr, frame.stamp) for tr in tracks],
             track_ids=np.array([tr.id for tr in tracks], dtype=np.int64),
-            centroids=np.array([tr.kf.predict(frame.stamp) if tr.missed else tr.centroid for tr in tracks]).reshape(n, 2),
+            centroids=np.array([tr.kf.predict(frame.stamp) if self._coasting(tr) else tr.centroid
+                                for tr in tracks]).reshape(n, 2),
             velocities_flow=vf,
             flow_valid=valid,
             velocities_kf=np.array([tr.kf.velocity for tr in tracks]).reshape(n, 2),
@@ -305,8 +320,9 @@ class PerceptionPipeline:
             return PerceptionResult(**base, age_s=float("inf"), dynamic_layers=[], track_ids=np.zeros(0, np.int64),
                                     centroids=empty, velocities_flow=empty, flow_valid=np.zeros(0, bool),
                                     velocities_kf=empty)
+        age = frame.stamp - last.stamp
         return PerceptionResult(
-            **base, age_s=max(frame.stamp - last.stamp + last.age_s, last.age_s) if np.isfinite(frame.stamp) else last.age_s,
+            **base, age_s=age if math.isfinite(age) and age > 0 else 0.0,
             dynamic_layers=last.dynamic_layers, track_ids=last.track_ids, centroids=last.centroids,
             velocities_flow=last.velocities_flow, flow_valid=last.flow_valid, velocities_kf=last.velocities_kf,
         )

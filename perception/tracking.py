@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,10 +19,12 @@ class Track:
         id: stable identifier [-].
         kf: centroid Kalman filter (world frame).
         flow: flow-velocity estimator on the soft grid.
-        soft: uint8 (rows, cols) latest soft mask grid.
-        centroid: latest measured floor centroid (2,) [m].
-        stamp: time of the latest measurement [s].
-        missed: frames since the latest measurement [-].
+        soft: uint8 (rows, cols) soft mask grid of the latest full view.
+        centroid: floor centroid (2,) [m] of the latest full view.
+        missed: frames since the latest view [-].
+        views: full views the filters have taken [-].
+        partial: uint8 (rows, cols) soft grid of the visible part while the obstacle is
+            partly hidden by the robot mask (its centroid is then not a measurement), or None.
     """
 
     id: int
@@ -30,9 +32,9 @@ class Track:
     flow: FlowVelocity
     soft: NDArray[np.uint8]
     centroid: NDArray[np.float64]
-    stamp: float
     missed: int = 0
-    hits: int = field(default=1)
+    views: int = 1
+    partial: NDArray[np.uint8] | None = None
 
 
 def associate(predicted: NDArray[np.float64], measured: NDArray[np.float64], gate: float) -> list[tuple[int, int]]:

@@ -12,53 +12,11 @@ import cv2
 import numpy as np
 import pytest
 
+from _perception_synth import measure_run as _measure
 from _perception_synth import scene_config
 from perception import PerceptionPipeline
 
 DT = 1.0 / 60.0
-
-
-def _run(segmenter, speed, seconds=1.6, tmp_path=None, **kw):
-    """Render a run; yield (state, frame, result) for every frame after the first.
-
-    The background segmenter gets the empty arena as ``perception.background_image``.
-    """
-    cfg, sc, cam, ren, world = scene_config(segmenter, speed, **kw)
-    if segmenter == "background":
-        path = tmp_path / "empty_arena.png"
-        cv2.imwrite(str(path), ren.background)
-        cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(update={"background_image": str(path)})})
-    pipe = PerceptionPipeline(cfg)
-    pipe.step(0.0, ren.render(world.state()).jpeg, tuple(world.state().robot_pose))
-    while world.t < seconds:
-        st = world.step(DT)
-        fr = ren.render(st)
-        yield st, fr, pipe.step(fr.stamp, fr.jpeg, tuple(st.robot_pose)), sc
-
-
-def _measure(segmenter, speed, **kw):
-    ious, pos, vflow, vkf = [], [], [], []
-    run_len = 0  # frames since the floor phase began or the last wall bounce
-    last_v = None
-    for st, fr, res, sc in _run(segmenter, speed, **kw):
-        assert res.ok, res.detail
-        v = st.ball_velocity[:2]
-        if st.ball_phase != "floor":
-            run_len, last_v = 0, None
-            continue
-        bounced = last_v is not None and np.dot(v, last_v) < 0.99 * np.dot(last_v, last_v)
-        run_len = 0 if bounced else run_len + 1
-        last_v = v
-        gt = fr.truth.ball_mask
-        m = res.full_resolution_mask(gt.shape[1], gt.shape[0])
-        ious.append((m & gt).sum() / (m | gt).sum())
-        assert len(res.centroids) == 1, f"expected one obstacle at t={st.t:.3f}, got {len(res.centroids)}"
-        pos.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
-        if run_len >= 5:
-            sp = np.linalg.norm(v)
-            vflow.append(np.linalg.norm(res.velocities_flow[0] - v) / sp)
-            vkf.append(np.linalg.norm(res.velocities_kf[0] - v) / sp)
-    return np.array(ious), np.array(pos), np.array(vflow), np.array(vkf)
 
 
 @pytest.mark.parametrize("speed", [1.0, 3.5, 6.0])
@@ -69,6 +27,13 @@ def test_prompt_segmenter_meets_the_issue_targets(speed):
     assert pos.max() <= 0.02, pos.max()
     assert vflow.max() <= 0.10, vflow.max()
     assert vkf.max() <= 0.10, vkf.max()
+
+
+def test_heavy_motion_blur_and_noise():
+    """Shutter open the whole frame (1/60 s: the ball smears 10 cm at 6 m/s) and noise sigma 6."""
+    ious, pos, vflow, vkf = _measure("prompt", 6.0, render={"exposure_s": 1 / 60, "noise_sigma": 6.0})
+    assert ious.min() >= 0.9 and pos.max() <= 0.02, (ious.min(), pos.max())
+    assert max(vflow.max(), vkf.max()) <= 0.10
 
 
 @pytest.mark.parametrize("speed", [1.5, 6.0])
@@ -83,7 +48,7 @@ def test_dynamic_layer_is_the_ball_footprint_on_the_grid():
     """The layer is the ball's disk (radius r) around its true floor position, not its shadow."""
     cfg, sc, cam, ren, world = scene_config("prompt", 2.0)
     pipe = PerceptionPipeline(cfg)
-    centres = pipe.grid.cell_centres()
+    centres = np.stack(pipe.grid.cell_centers(), axis=-1)
     ious = []
     while world.t < 1.2:
         st = world.step(DT)
@@ -162,5 +127,85 @@ def test_static_layer_has_walls_border_and_ramp():
     occ = pipe.static_occupancy
     grid = pipe.grid
     c = grid.world_to_cell(np.array([[0.02, 1.8], [1.8, 3.58], [1.75, 0.45], [1.75, 2.75], [1.2, 1.2]]))
-    cells = [occ[int(round(r)), int(round(col))] for col, r in c]
+    cells = [occ[r, col] for r, col in c]
     assert cells == [True, True, True, False, False]
+
+
+def test_result_feeds_the_poisson_builder():
+    """Layers, velocities and geometry plug into poisson_h: h < 0 at the ball, > 0 in open floor."""
+    from poisson_h import SafetyFieldBuilder
+
+    cfg, sc, cam, ren, world = scene_config("prompt", 3.0)
+    pipe = PerceptionPipeline(cfg)
+    res = None
+    while world.t < 0.7:
+        st = world.step(DT)
+        res = pipe.step(st.t, ren.render(st).jpeg, tuple(st.robot_pose))
+    assert st.ball_phase == "floor" and len(res.dynamic_layers) == 1
+    builder = SafetyFieldBuilder(pipe.grid, cfg.footprint, cfg.poisson)
+    field = builder.step(res.static_occupancy, res.dynamic_layers, res.velocities_flow, res.stamp)
+    ball = st.ball_position[:2]
+    assert field.value(ball[None], res.stamp)[0] < 0.0
+    assert field.value(np.array([[2.9, 2.9]]), res.stamp)[0] > 0.0
+    # one slice later the obstacle has moved on with its estimated velocity
+    later = res.stamp + cfg.poisson.slice_dt * 3
+    assert field.value((ball + st.ball_velocity[:2] * (later - res.stamp))[None], later)[0] < 0.0
+
+
+def test_tilted_distorted_camera_with_calibrated_model():
+    """A tilted camera with lens distortion: the model is fitted from 6 floor points (the
+    intrinsics known, as from a lens calibration), the camera centre recovered from it."""
+    from go2_safety.scene import OverheadCamera, SceneRenderer, tilt_rotation
+    from perception.calibrate import Correspondence, calibrate
+    from perception.geometry import CameraModel
+
+    cfg, sc, _, _, world = scene_config("prompt", 3.0)
+    k, dist = (350.0, 352.0, 322.0, 236.0), (-0.08, 0.02, 0.0005, -0.0005)
+    cam = OverheadCamera(intrinsics=k, position=(1.85, 1.7, 3.3), rotation=tilt_rotation(0.03, -0.06, 0.02),
+                         distortion=dist)
+    floor = np.array([[0.3, 0.3], [3.3, 0.3], [3.3, 3.3], [0.3, 3.3], [1.8, 0.8], [1.2, 2.6]])
+    pts = [Correspondence(tuple(p), tuple(f), "") for p, f in zip(cam.project(np.c_[floor, np.zeros(6)]), floor)]
+    lens = CameraModel(np.eye(3), k, dist)
+    model = CameraModel(calibrate(pts, lens).homography, k, dist)
+    np.testing.assert_allclose(model.centre, cam.C, atol=0.01)
+    ren = SceneRenderer(sc, cam)
+    prompts = {"positive_prompts": [cam.project(world.state().ball_position[None])[0].tolist()],
+               "negative_prompts": cam.project(np.array([[1.0, 1.5, 0.0], [2.6, 2.2, 0.0]])).tolist()}
+    cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(update=prompts)})
+    pipe = PerceptionPipeline(cfg, camera=model)
+    errs = []
+    while world.t < 1.0:
+        st = world.step(DT)
+        res = pipe.step(st.t, ren.render(st).jpeg, tuple(st.robot_pose))
+        if st.ball_phase == "floor":
+            errs.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
+    assert len(errs) > 20 and max(errs) <= 0.02, max(errs)
+
+
+def test_robot_dodging_the_ball_does_not_disturb_its_estimates():
+    """As in the paper's experiment the robot sidesteps (1.2 m/s along +x from t = 0.68 s)
+    and the ball passes 1.2 cm from its corner. The robot mask (30 % larger than the body
+    here) hides part of the ball; the track then takes its centroid as a weak measurement
+    and skips the flow. Position and velocity stay at the unoccluded ball's accuracy
+    (1 cm, 5 %; using the hidden-edge centroid as is gives 1.4 cm and 6.6 %)."""
+    cfg, sc, cam, ren, world = scene_config("prompt", 3.0, robot_pose=(1.75, 2.75, 0.0), robot_mask_margin=1.3)
+    pipe = PerceptionPipeline(cfg)
+    pos_err, v_err, clear, occluded = [], [], [], 0
+    while world.t < 1.12:  # before the ball reaches the far wall
+        pose = (min(1.75 + max(0.0, world.t + DT - 0.68) * 1.2, 3.0), 2.75, 0.0)
+        world.set_robot_pose(pose)
+        st = world.step(DT)
+        res = pipe.step(st.t, ren.render(st).jpeg, pose)
+        occluded += any(tr.partial is not None for tr in pipe.tracks)
+        if st.ball_phase != "floor":
+            continue
+        clear.append(st.ball_robot_clearance)
+        assert len(res.centroids) == 1
+        pos_err.append(np.linalg.norm(res.centroids[0] - st.ball_position[:2]))
+        v = st.ball_velocity[:2]
+        if len(pos_err) >= 5:
+            v_err.append(max(np.linalg.norm(res.velocities_kf[0] - v), np.linalg.norm(res.velocities_flow[0] - v))
+                         / np.linalg.norm(v))
+    assert 0.0 < min(clear) < 0.02 and occluded >= 3
+    assert max(pos_err) <= 0.01, max(pos_err)
+    assert max(v_err) <= 0.05, max(v_err)
