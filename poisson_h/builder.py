@@ -54,6 +54,8 @@ def shift_layer(layer: NDArray[np.bool_], shift_xy: tuple[float, float], resolut
         out = np.zeros_like(layer)
         r, c = int(round(dr)), int(round(dc))
         rows, cols = layer.shape
+        if abs(r) >= rows or abs(c) >= cols:
+            return out  # moved entirely off the grid
         src = layer[max(0, -r) : rows - max(0, r), max(0, -c) : cols - max(0, c)]
         out[max(0, r) : max(0, r) + src.shape[0], max(0, c) : max(0, c) + src.shape[1]] = src
         return out

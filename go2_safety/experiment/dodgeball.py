@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from go2_safety.config import Config
-from go2_safety.errors import BridgeError
+from go2_safety.errors import BridgeError, PerceptionError
 from go2_safety.experiment.annotations import AnnotatedRecorder
 from go2_safety.experiment.outcome import check_truth
 from go2_safety.experiment.pipeline import Pipeline
@@ -82,11 +82,18 @@ def operator_prompts(truth) -> tuple[tuple[tuple[float, float], ...], tuple[tupl
 
 
 def with_operator_prompts(config: Config, truth) -> Config:
-    """``config`` with prompts clicked on ``truth`` when the prompt segmenter has none configured."""
+    """``config`` with the prompt segmenter's clicks made on ``truth`` (the trial's first frame).
+
+    Every trial is a new scene (ball and ramp elsewhere), so the simulated operator clicks
+    anew, as a real one does before each run; prompts in the config (made for another
+    recording) are replaced. Other segmenters are left as configured.
+    """
     p = config.perception
-    if p.segmenter != "prompt" or p.positive_prompts:
+    if p.segmenter != "prompt":
         return config
     pos, neg = operator_prompts(truth)
+    if not pos:
+        raise PerceptionError("the ball is not visible in the trial's first frame: the operator cannot prompt it")
     return config.model_copy(update={"perception": p.model_copy(update={"positive_prompts": pos, "negative_prompts": neg})})
 
 

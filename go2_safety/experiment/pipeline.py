@@ -97,7 +97,10 @@ class SafetyStage:
         return np.where(valid[:, None], flow, kf)
 
     def step(self, p):
-        return self.builder.step(p.static_occupancy, p.dynamic_layers, self.velocities(p), p.stamp)
+        """Layers with no cell on the grid (tracks that left the arena) are skipped."""
+        vel = self.velocities(p)
+        keep = [i for i, layer in enumerate(p.dynamic_layers) if layer.any()]
+        return self.builder.step(p.static_occupancy, [p.dynamic_layers[i] for i in keep], vel[keep], p.stamp)
 
 
 class PlannerStage:
