@@ -11,7 +11,9 @@ their cost is reported separately as ``setup_ms``). The reference is the scipy s
 direct solve of the same 11 slices in the same run. Wall-clock medians, plus the median
 CPU time of the warm solve (``fast_warm_cpu_median_ms``, which a loaded machine does not
 inflate) and the warm wall median with 2 numba threads. ``load_avg_1min`` tells how busy
-the machine was.
+the machine was. ``builder_step_*``: the whole :meth:`SafetyFieldBuilder.step` (setup and
+solve, warm-started from the previous step) over a sequence of frames with the obstacles
+moving one 60 fps frame per step (:func:`builder_steps`).
 """
 
 from __future__ import annotations
@@ -56,6 +58,35 @@ def _median_ms(fn, repeats: int, clock=time.perf_counter) -> float:
         fn()
         times.append(clock() - t)
     return 1e3 * statistics.median(times)
+
+
+def builder_steps(resolution: float, steps: int) -> dict[str, float]:
+    """Whole ``SafetyFieldBuilder.step`` (buffer, advect, forcing, warm solve) per 60 fps frame.
+
+    The obstacles move ``FRAME_SHIFT`` per step along their velocity, back and forth over
+    +-0.5 m (a triangle wave, so they stay in the arena); the scenes are drawn beforehand.
+    Returns the median and 99th percentile wall time [ms] and the median setup / solve parts.
+    """
+    period = 20
+    shifts = [FRAME_SHIFT * (abs((i + period // 4) % period - period // 2) - period // 4) for i in range(steps + 3)]
+    scenes = [bench_scene(resolution, s) for s in shifts]
+    builder = SafetyFieldBuilder(scenes[0][0], FootprintConfig(), PoissonConfig())
+    times, setup, solve = [], [], []
+    for i, (_, walls, layers, vel) in enumerate(scenes):
+        t = time.perf_counter()
+        builder.step(walls, layers, vel, t0=i / 60.0)
+        times.append(time.perf_counter() - t)
+        diag = builder.last_diagnostics
+        setup.append(diag.setup_s)
+        solve.append(diag.solve_s)
+    times, setup, solve = times[3:], setup[3:], solve[3:]  # the first steps compile and cold-start
+    return {
+        "builder_step_median_ms": round(1e3 * statistics.median(times), 3),
+        "builder_step_p99_ms": round(1e3 * float(np.percentile(times, 99)), 3),
+        "builder_setup_median_ms": round(1e3 * statistics.median(setup), 3),
+        "builder_solve_median_ms": round(1e3 * statistics.median(solve), 3),
+        "builder_steps": steps,
+    }
 
 
 def bench_case(resolution: float, repeats: int, ref_repeats: int) -> dict[str, float | int]:
@@ -112,8 +143,9 @@ def bench_case(resolution: float, repeats: int, ref_repeats: int) -> dict[str, f
 def run_bench(repeats: int = 15) -> dict[str, object]:
     """The issue's benchmark: 120 x 120 at 0.03 m, and ``grid_240`` at 0.015 m."""
     result: dict[str, object] = dict(bench_case(0.03, repeats, 3))
+    result.update(builder_steps(0.03, 10 * repeats))
     result["grid_240"] = bench_case(0.015, max(3, repeats // 3), 1)
-    result["solver"] = "multigrid-preconditioned CG, V(2,2) red-black Gauss-Seidel, numba float64, 1 thread"
+    result["solver"] = "multigrid-preconditioned CG (float64), V(2,2) red-black Gauss-Seidel V-cycle in float32, numba, 1 thread"
     result["device"] = "cpu"
     result["cpu_count"] = os.cpu_count()
     result["load_avg_1min"] = round(os.getloadavg()[0], 2)

@@ -1,0 +1,203 @@
+"""Numba kernels of :class:`poisson_h.mg_cpu.CpuMultigridPCG` (one whole PCG solve per call).
+
+Storage: every level of one slice lives in one flat array; level ``l`` is a haloed
+``(H, W) = (h + 2, w + 2)`` block starting at ``off[l]`` (row-major, halo = 0 and never
+written). Per slice and level: ``U`` unknown mask (1/0), ``WR`` / ``WB`` unknown red /
+black masks (red: (i + j) even), ``E`` correction, ``R`` right-hand side, all of the
+preconditioner dtype (float32 by default); the CG vectors (``x``, ``r``, ``p``, ``ap``) are
+float64 on level 0's layout. ``c`` = (0.25, 4, 0.75) in the preconditioner dtype, so that
+no float64 literal promotes the float32 loops.
+
+Why this layout (measured on the bench scene, 11 slices of 120 x 120, shared 2-core
+Xeon with AVX-512): a colour half-sweep computes the Jacobi value of *every* cell of a row
+into a scratch row (its neighbours are all of the other colour, so none changes during the
+half-sweep) and then blends it in through the colour mask. Twice the arithmetic, but both
+loops are contiguous and vectorise, where the strided ``j += 2`` loop did not; with float32
+and the whole solve in one compiled call (no Python between kernels) the 11-slice warm solve
+went from 19 ms to about 3 ms CPU time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+_OPTS = dict(cache=True, fastmath=True, nogil=True)
+
+
+@njit(**_OPTS)
+def _half_sweep(E, R, Wc, off, H, W, t, c):  # pragma: no cover - compiled
+    """Update the cells of one colour (mask Wc) from their neighbours (all of the other colour)."""
+    q = c[0]
+    n = (H - 2) * W  # interior rows, halo columns included (their mask is 0)
+    lo = off + W
+    ec, eu, ed, el, er = E[lo : lo + n], E[lo - W : lo - W + n], E[lo + W : lo + W + n], E[lo - 1 : lo - 1 + n], E[lo + 1 : lo + 1 + n]
+    rr, wc, tt = R[lo : lo + n], Wc[lo : lo + n], t[:n]
+    for m in range(n):
+        tt[m] = q * (rr[m] + eu[m] + ed[m] + el[m] + er[m])
+    for m in range(n):
+        ec[m] += wc[m] * (tt[m] - ec[m])
+
+
+@njit(**_OPTS)
+def _smooth(E, R, WR, WB, off, H, W, sweeps, forward, t, c):  # pragma: no cover - compiled
+    for _ in range(sweeps):
+        if forward:
+            _half_sweep(E, R, WR, off, H, W, t, c)
+            _half_sweep(E, R, WB, off, H, W, t, c)
+        else:
+            _half_sweep(E, R, WB, off, H, W, t, c)
+            _half_sweep(E, R, WR, off, H, W, t, c)
+
+
+@njit(**_OPTS)
+def _residual_restrict(E, R, U, off, H, W, offc, Hc, Wc, t, c):  # pragma: no cover - compiled
+    """R_coarse[I, J] = sum over the 2 x 2 children of U (R - A E); odd sizes: halo children are 0."""
+    four = c[1]
+    n = (H - 2) * W
+    lo = off + W
+    ec, eu, ed, el, er = E[lo : lo + n], E[lo - W : lo - W + n], E[lo + W : lo + W + n], E[lo - 1 : lo - 1 + n], E[lo + 1 : lo + 1 + n]
+    rr, u, tt = R[lo : lo + n], U[lo : lo + n], t[W : W + n]
+    t[:W] = 0.0
+    t[(H - 1) * W : H * W] = 0.0
+    for m in range(n):
+        tt[m] = u[m] * (rr[m] - four * ec[m] + eu[m] + ed[m] + el[m] + er[m])
+    R[offc : offc + Hc * Wc] = 0.0
+    for ic in range(1, Hc - 1):
+        rc = R[offc + ic * Wc : offc + (ic + 1) * Wc]
+        f0 = (2 * ic - 1) * W
+        t0, t1 = t[f0 : f0 + W], t[f0 + W : f0 + 2 * W]
+        for jc in range(1, Wc - 1):
+            j = 2 * jc - 1
+            rc[jc] = t0[j] + t0[j + 1] + t1[j] + t1[j + 1]
+
+
+@njit(**_OPTS)
+def _prolong_add(E, U, off, H, W, offc, Hc, Wc, c):  # pragma: no cover - compiled
+    """E += U * bilinear(E_coarse) (cell-centred weights 9/16, 3/16, 3/16, 1/16)."""
+    q, tq = c[0], c[2]
+    for ic in range(1, Hc - 1):
+        a = offc + ic * Wc
+        cc, cu, cd = E[a : a + Wc], E[a - Wc : a], E[a + Wc : a + 2 * Wc]
+        f0 = off + (2 * ic - 1) * W
+        eu, ed, uu, ud = E[f0 : f0 + W], E[f0 + W : f0 + 2 * W], U[f0 : f0 + W], U[f0 + W : f0 + 2 * W]
+        for jc in range(1, Wc - 1):
+            # coarse columns jc-1, jc, jc+1 interpolated to the upper (u) and lower (d) child rows
+            ul, um, ur = tq * cc[jc - 1] + q * cu[jc - 1], tq * cc[jc] + q * cu[jc], tq * cc[jc + 1] + q * cu[jc + 1]
+            dl, dm, dr = tq * cc[jc - 1] + q * cd[jc - 1], tq * cc[jc] + q * cd[jc], tq * cc[jc + 1] + q * cd[jc + 1]
+            j = 2 * jc - 1
+            eu[j] += uu[j] * (tq * um + q * ul)
+            eu[j + 1] += uu[j + 1] * (tq * um + q * ur)
+            ed[j] += ud[j] * (tq * dm + q * dl)
+            ed[j + 1] += ud[j + 1] * (tq * dm + q * dr)
+
+
+@njit(**_OPTS)
+def _vcycle(E, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c):  # pragma: no cover - compiled
+    nl = len(off)
+    for lv in range(nl):
+        E[off[lv] : off[lv] + (hs[lv] + 2) * (ws[lv] + 2)] = 0.0
+    for lv in range(nl - 1):
+        H, W = hs[lv] + 2, ws[lv] + 2
+        _smooth(E, R, WR, WB, off[lv], H, W, pre, True, t, c)
+        _residual_restrict(E, R, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, t, c)
+    H, W = hs[nl - 1] + 2, ws[nl - 1] + 2
+    _smooth(E, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, True, t, c)
+    _smooth(E, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, t, c)
+    for lv in range(nl - 2, -1, -1):
+        H, W = hs[lv] + 2, ws[lv] + 2
+        _prolong_add(E, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, c)
+        _smooth(E, R, WR, WB, off[lv], H, W, post, False, t, c)
+
+
+@njit(**_OPTS)
+def _setup_masks(U, WR, WB, red, off, hs, ws):  # pragma: no cover - compiled
+    """Coarse U from level 0's U (a coarse cell is unknown iff its 4 children are); colour masks."""
+    for lv in range(1, len(off)):
+        Wf, Wc = ws[lv - 1] + 2, ws[lv] + 2
+        of, oc = off[lv - 1], off[lv]
+        U[oc : oc + (hs[lv] + 2) * Wc] = 0.0
+        for ic in range(1, hs[lv] + 1):
+            f0 = of + (2 * ic - 1) * Wf
+            u0, u1, uc = U[f0 : f0 + Wf], U[f0 + Wf : f0 + 2 * Wf], U[oc + ic * Wc : oc + (ic + 1) * Wc]
+            for jc in range(1, ws[lv] + 1):
+                j = 2 * jc - 1
+                uc[jc] = u0[j] * u0[j + 1] * u1[j] * u1[j + 1]
+    for k in range(len(U)):
+        WR[k] = U[k] * red[k]
+        WB[k] = U[k] - WR[k]
+
+
+@njit(**_OPTS)
+def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c):  # pragma: no cover
+    """PCG on one slice; x (haloed level-0 layout) holds x0 and the Dirichlet values. Returns (iters, max|r|)."""
+    _setup_masks(U, WR, WB, red, off, hs, ws)
+    W = ws[0] + 2
+    n = hs[0] * W  # interior rows (halo columns have U = 0)
+    lo = W
+    xc, pc, u = x[lo : lo + n], p[lo : lo + n], U[lo : lo + n]
+    xu, xd, xl, xr = x[: n], x[2 * W : 2 * W + n], x[lo - 1 : lo - 1 + n], x[lo + 1 : lo + 1 + n]
+    pu, pd, pl, pr = p[: n], p[2 * W : 2 * W + n], p[lo - 1 : lo - 1 + n], p[lo + 1 : lo + 1 + n]
+    bc, rc, apc, Rc, Ec = b[lo : lo + n], r[lo : lo + n], ap[lo : lo + n], R[lo : lo + n], E[lo : lo + n]
+    R[: (hs[0] + 2) * W] = 0.0
+    rmax = 0.0
+    for m in range(n):
+        v = u[m] * (bc[m] - 4.0 * xc[m] + xu[m] + xd[m] + xl[m] + xr[m])
+        rc[m] = v
+        Rc[m] = v
+        rmax = max(rmax, abs(v))
+    p[:] = 0.0
+    it = 0
+    rz = 0.0
+    while rmax > tol_abs and it < max_iter:
+        _vcycle(E, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c)
+        rz_new = 0.0
+        for m in range(n):
+            rz_new += rc[m] * Ec[m]
+        beta = rz_new / rz if rz > 0.0 else 0.0
+        rz = rz_new
+        for m in range(n):
+            pc[m] = Ec[m] + beta * pc[m]
+        pap = 0.0
+        for m in range(n):
+            v = u[m] * (4.0 * pc[m] - pu[m] - pd[m] - pl[m] - pr[m])
+            apc[m] = v
+            pap += v * pc[m]
+        alpha = rz / pap if pap > 0.0 else 0.0
+        rmax = 0.0
+        for m in range(n):
+            xc[m] += alpha * pc[m]
+            v = rc[m] - alpha * apc[m]
+            rc[m] = v
+            Rc[m] = v
+            rmax = max(rmax, abs(v))
+        it += 1
+    return it, rmax
+
+
+@njit(parallel=True, **_OPTS)
+def pcg_batch(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c,
+              iters, rmax):  # pragma: no cover - compiled
+    """Solve every slice k (first axis of all batch arrays) with its own PCG; fills iters[k], rmax[k]."""
+    for k in prange(x.shape[0]):
+        it, rm = _pcg_one(x[k], b[k], U[k], WR[k], WB[k], red, E[k], R[k], r[k], p[k], ap[k], off, hs, ws,
+                          pre, post, coarse_sweeps, tol_abs[k], max_iter, t[k], c)
+        iters[k] = it
+        rmax[k] = rm
+
+
+def level_shapes(rows: int, cols: int, coarsest: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(offsets, interior rows, interior cols) of the levels; sizes halve rounding up."""
+    hs, ws = [rows], [cols]
+    while min(hs[-1], ws[-1]) > coarsest:
+        hs.append((hs[-1] + 1) // 2)
+        ws.append((ws[-1] + 1) // 2)
+    sizes = [(h + 2) * (w + 2) for h, w in zip(hs, ws)]
+    off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    return off, np.asarray(hs, np.int64), np.asarray(ws, np.int64)
+
+
+def checkerboard(off: np.ndarray, hs: np.ndarray, ws: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """1 on red cells ((i + j) even in haloed indices) of every level, flat like ``U``."""
+    return np.concatenate([(np.add.outer(np.arange(h + 2), np.arange(w + 2)) % 2 == 0).ravel()
+                           for h, w in zip(hs, ws)]).astype(dtype)

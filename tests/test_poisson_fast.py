@@ -1,0 +1,51 @@
+"""The fast CPU solver's code paths (V-cycle dtype, threads, odd sizes) against the direct solve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from go2_safety.errors import InputError
+from poisson_h import CpuMultigridPCG, average_flux_forcing, dirichlet_mask, solve_direct
+from poisson_h.mg_kernels import level_shapes
+
+
+def random_problem(shape: tuple[int, int], seed: int):
+    """Random boxes in a grid of odd / unequal size, random forcing and Dirichlet data."""
+    rng = np.random.default_rng(seed)
+    occ = np.zeros(shape, bool)
+    for _ in range(6):
+        r, c = rng.integers(0, shape[0] - 4), rng.integers(0, shape[1] - 4)
+        occ[r : r + rng.integers(1, 6), c : c + rng.integers(1, 6)] = True
+    d = dirichlet_mask(occ)
+    f = average_flux_forcing(occ, 0.03) + rng.normal(0.0, 1.0, shape)
+    values = np.where(d, rng.normal(0.0, 0.05, shape), 0.0)
+    return f, d, values
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("shape", [(37, 53), (64, 64)])
+def test_fast_matches_direct_every_path(dtype, threads, shape):
+    """float32 V-cycle inside float64 CG still reaches a 1e-8 residual: error 1e-6 of max |h|."""
+    problems = [random_problem(shape, seed) for seed in range(3)]
+    f, d, v = (np.stack(a) for a in zip(*problems))
+    h_ref = solve_direct(f, d, 0.03, v)
+    x0 = h_ref + np.random.default_rng(9).normal(0.0, 0.01, h_ref.shape)  # a rough warm start
+    solver = CpuMultigridPCG(dtype=dtype, threads=threads)
+    for start in (None, x0):
+        h, info = solver.solve(f, d, 0.03, v, x0=start, tol=1e-8, max_cycles=100)
+        assert info.converged and info.residual <= 1e-8
+        assert np.abs(h - h_ref).max() / np.abs(h_ref).max() < 1e-6
+        np.testing.assert_array_equal(h[d], v[d])  # Dirichlet data kept exactly
+
+
+def test_level_shapes_round_up():
+    off, hs, ws = level_shapes(15, 9, 4)
+    assert hs.tolist() == [15, 8, 4] and ws.tolist() == [9, 5, 3]
+    assert off.tolist() == [0, 17 * 11, 17 * 11 + 10 * 7]  # haloed blocks back to back
+
+
+def test_bad_dtype():
+    with pytest.raises(InputError, match="float32 or float64"):
+        CpuMultigridPCG(dtype=np.int32)
