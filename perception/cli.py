@@ -1,4 +1,4 @@
-"""Perception commands: ``go2-safety calibrate`` and ``go2-safety bench perception``."""
+"""Perception commands: ``go2-safety calibrate``, ``go2-safety perceive`` and ``go2-safety bench perception``."""
 
 from __future__ import annotations
 
@@ -62,6 +62,42 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _perceive(args: argparse.Namespace) -> int:
+    from collections import Counter
+
+    from go2_safety.config import load_config
+    from perception.pipeline import PerceptionPipeline
+    from perception.sources import open_source
+
+    cfg = load_config(args.config)
+    if args.uri:
+        cfg = cfg.model_copy(update={"camera": cfg.camera.model_copy(update={"uri": args.uri})})
+    pipe = PerceptionPipeline(cfg)
+    src = open_source(cfg)
+    statuses: Counter[str] = Counter()
+    totals, obstacles, last = [], 0, None
+    try:
+        for k, raw in enumerate(src):
+            if args.frames and k >= args.frames:
+                break
+            res = pipe.step(raw.stamp, raw.payload, None, raw.received)
+            statuses[res.status] += 1
+            totals.append(res.timings_ms["total"])
+            obstacles = max(obstacles, len(res.dynamic_layers))
+            last = res
+            if not args.json and res.dynamic_layers and k % 30 == 0:
+                c, v = res.centroids[0], res.velocities_kf[0]
+                print(f"t={res.stamp:8.3f} s  {len(res.dynamic_layers)} obstacle(s), first at ({c[0]:.3f}, {c[1]:.3f}) m "
+                      f"moving ({v[0]:+.2f}, {v[1]:+.2f}) m/s")
+    finally:
+        src.close()
+    summary = {"frames": sum(statuses.values()), "status": dict(statuses), "max_obstacles": obstacles,
+               "median_ms": float(np.median(totals)) if totals else None,
+               "last_stamp": None if last is None else last.stamp}
+    print(json.dumps(summary))
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from perception.bench import run_bench
 
@@ -86,6 +122,11 @@ def register(reg) -> None:
     p.add_argument("--out", default="configs/calibrated.yaml", help="config file to write")
     p.add_argument("--ransac-px", type=float, default=3.0, help="RANSAC inlier threshold with > 4 points [px]")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    q = reg.command("perceive", "run the perception stage on the configured camera source and summarise it", _perceive)
+    q.add_argument("--config", default="configs/lab.yaml", help="config (camera.source: mcap, opencv or zenoh)")
+    q.add_argument("--uri", default="", help="override camera.uri (file, device index, URL or key expression)")
+    q.add_argument("--frames", type=int, default=0, help="stop after this many frames (0: until the source ends)")
+    q.add_argument("--json", action="store_true", help="print only the summary JSON")
     b = reg.bench("perception", "per-frame cost of decode + segment + grid + flow on 640x480 JPEG frames", _bench)
     b.add_argument("--frames", type=int, default=600, help="frames to time")
     b.add_argument("--segmenter", choices=["prompt", "background", "cnn"], default="prompt")

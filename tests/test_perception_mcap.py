@@ -80,3 +80,27 @@ def test_unknown_topic_is_named(tmp_path):
         McapSource(str(SHIPPED), "/nope")
     with pytest.raises(RecordingError, match="not an image"):
         McapSource(str(SHIPPED), "/robot/pose")
+
+
+def test_perceive_command_replays_a_recording(tmp_path, capsys):
+    """camera.source: mcap through open_source and the CLI (prompts of the recorded scenario)."""
+    import json
+
+    import yaml
+
+    from go2_safety.cli import main
+    from go2_safety.config import Config
+    from perception.simscene import configure_for_scenario
+
+    cfg = configure_for_scenario(Config(), ScenarioConfig().sample(0))
+    data = cfg.model_dump(mode="json")
+    info = next(read_messages(SHIPPED, "/camera/info")).message  # the recorded camera's calibration
+    k = info["K"]
+    data["camera"].update({"source": "mcap", "uri": str(SHIPPED), "topic": "/camera/image",
+                           "homography": info["pixel_to_floor_homography"],
+                           "intrinsics": [k[0][0], k[1][1], k[0][2], k[1][2]]})
+    path = tmp_path / "replay.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["perceive", "--config", str(path), "--frames", "120", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["frames"] == 120 and summary["status"] == {"ok": 120} and summary["max_obstacles"] == 1
