@@ -47,8 +47,7 @@ class GridWarp:
         self.map_x = px[:, 0].reshape(rows, cols).astype(np.float32)
         self.map_y = px[:, 1].reshape(rows, cols).astype(np.float32)
         # one cell's footprint in working pixels, near the grid centre
-        mid = np.array([[rows // 2, cols // 2]])
-        r, c = int(mid[0, 0]), int(mid[0, 1])
+        r, c = rows // 2, cols // 2
         step = math.hypot(self.map_x[r, c + 1] - self.map_x[r, c], self.map_y[r, c + 1] - self.map_y[r, c])
         self.ksize = max(1, int(round(step)))
         self.shape = (rows, cols)
