@@ -29,6 +29,15 @@ camera:
     - {pixel: [560.0, 60.0], floor: [3.6, 3.6]}
     - {pixel: [80.0, 60.0], floor: [0.0, 3.6]}
 
+perception:
+  segmenter: prompt           # prompt | background | cnn
+  # Click the ball and a few floor/ramp/wall/robot pixels on a frame (any image viewer shows
+  # pixel coordinates) and list them here [px]; prompt_image: that frame (empty: first frame).
+  positive_prompts: []
+  negative_prompts: []
+  prompt_image: ""
+  static_polygons: []         # e.g. the ramp's footprint [[[x, y], ...]] [m]
+
 controller:
   kind: mpc-dcbf
   horizon: 20

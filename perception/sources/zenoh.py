@@ -87,6 +87,7 @@ class ZenohSource:
 
     @classmethod
     def from_config(cls, cfg: Config) -> "ZenohSource":
+        """Subscribe to ``camera.uri`` on a session with the ``bridge`` section's endpoints."""
         b = cfg.bridge
         return cls(cfg.camera.uri, config=zenoh_config(b.mode, b.listen, b.connect), timeout_s=2.0 / cfg.camera.fps + cfg.camera.stale_s)
 
