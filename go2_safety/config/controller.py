@@ -28,14 +28,14 @@ class ControllerConfig(Section):
     sqp_iters: int = Field(1, ge=1, le=50, description="SQP iterations per step (1 = real-time iteration)")
     slack_penalty: PositiveFloat = Field(1e3, description="exact-penalty weight on DCBF slack [1/m]")
     slack_quadratic: float = Field(
-        1e3, ge=0.0, description="quadratic weight on DCBF slack, keeps ADMM converging when slack is active [1/m^2]"
+        1e4, ge=0.0, description="quadratic weight on DCBF slack, keeps ADMM converging when slack is active [1/m^2]"
     )
     slack_tol: PositiveFloat = Field(1e-4, description="slack above this reports status 'slack' [m]")
     terminal_margin: float | None = Field(
         None, ge=0.0, description="mpc only: terminal set h(xi_N) >= margin (None = no terminal set) [m]"
     )
     osqp_eps: PositiveFloat = Field(1e-4, description="OSQP absolute and relative tolerance [-]")
-    osqp_max_iter: int = Field(400, ge=10, description="OSQP iteration cap; beyond it the step may fail -> stop [-]")
+    osqp_max_iter: int = Field(1000, ge=10, description="OSQP iteration cap; beyond it the step may fail -> stop [-]")
     backend: Literal["osqp", "ipopt"] = Field("osqp", description="QP/NLP backend")
 
     @model_validator(mode="after")

@@ -97,7 +97,7 @@ class RTIPlanner(Planner):
     """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
 
     ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on,
-    ``max_iter`` 400). A step whose QP ends at max_iter or "solved inaccurate" is accepted
+    ``max_iter`` 1000). A step whose QP ends at max_iter or "solved inaccurate" is accepted
     only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
     and the command is zero. The first step after ``reset``/``set_guess`` (no shifted plan
     yet) runs up to ``cold_iters`` SQP iterations to converge the initial plan; later steps
@@ -111,7 +111,7 @@ class RTIPlanner(Planner):
         self.accept_residual = float(accept_residual)
         self.cold_iters = max(int(cold_iters), spec.sqp_iters)
         self.settings: dict[str, object] = dict(
-            eps_abs=1e-4, eps_rel=1e-4, max_iter=400, polishing=False, warm_starting=True, verbose=False,
+            eps_abs=1e-4, eps_rel=1e-4, max_iter=1000, polishing=False, warm_starting=True, verbose=False,
             check_termination=5, adaptive_rho_interval=25, scaling=10,
         )
         self.settings.update(osqp_settings)
@@ -317,7 +317,8 @@ class RTIPlanner(Planner):
             solve_time_s=time.perf_counter() - t0, iterations=iters, message=f"OSQP: {text}",
         )
 
-    def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array) -> float:
+    def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array, mu: float) -> float:
+        """L1 merit: cost + mu (||dynamics defect||_1 + DCBF violation); mu above the QP duals."""
         s, mdl = self.spec, self.spec.model
         cost = float(stage_costs(s, xs, us, xg[list(mdl.position_index)], self._u_prev).sum())
         cost += float((xs[-1] - xg) ** 2 @ s.state_weights(terminal=True))
@@ -329,16 +330,17 @@ class RTIPlanner(Planner):
             viol += np.maximum(0.0, s.alpha * hv[:-1] - hv[1:]).sum()
             if s.terminal_margin is not None:
                 viol += max(0.0, s.terminal_margin - hv[-1])
-        return cost + s.slack_penalty * (defect + viol)
+        return cost + mu * (defect + viol)
 
     def _line_search(self, xbar, ubar, xs, us, hs, times, xg):
         """Backtracking on the L1 merit from (xbar, ubar) toward the QP solution (xs, us)."""
         dx, du = xs - xbar, us - ubar
-        phi0 = self._merit(xbar, ubar, hs, times, xg)
+        mu = max(self.spec.slack_penalty, 2.0 * float(np.abs(self._y).max()))
+        phi0 = self._merit(xbar, ubar, hs, times, xg, mu)
         step = 1.0
         for _ in range(8):
             cx, cu = xbar + step * dx, ubar + step * du
-            if self._merit(cx, cu, hs, times, xg) <= phi0:
+            if self._merit(cx, cu, hs, times, xg, mu) <= phi0:
                 break
             step *= 0.5
         norm = step * float(np.sqrt(np.sum(dx**2) + np.sum(du**2)))

@@ -54,7 +54,7 @@ class MPCSpec:
     q_terminal: float = 50.0
     r_rate: float = 0.0
     slack_penalty: float = 1e4
-    slack_quadratic: float = 1e3
+    slack_quadratic: float = 1e4
     slack_tol: float = 1e-4
     terminal_margin: float | None = None
     num_h: int = 1
