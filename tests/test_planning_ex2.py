@@ -52,7 +52,8 @@ def test_condensed_matches_sparse_rti_on_a_well_scaled_double_integrator():
     spec = dataclasses.replace(ex2_spec(0.8), model=DoubleIntegrator(0.05, dim=1), r=0.1, u_lower=-5.0, u_upper=5.0)
     h = HalfSpace([1.0], 1.0)
     a = simulate(CondensedPlanner(spec), np.array([0.0, 0.0]), h, np.array([2.0]), 60)
-    b = simulate(RTIPlanner(spec, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000), np.array([0.0, 0.0]), h, np.array([2.0]), 60)
+    rti = RTIPlanner(spec, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000)
+    b = simulate(rti, np.array([0.0, 0.0]), h, np.array([2.0]), 60)
     np.testing.assert_allclose(a.xs, b.xs, atol=2e-3)
     for tr in (a, b):
         assert tr.h.min() >= -1e-4

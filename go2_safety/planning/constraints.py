@@ -114,7 +114,9 @@ def as_list(h: SafetyFunction | Sequence[SafetyFunction], count: int) -> list[Sa
     """Normalise one h or a sequence of ``count`` h's; InputError if the count or type is wrong."""
     hs = list(h) if isinstance(h, (list, tuple)) else [h]
     if len(hs) != count:
-        raise InputError(f"expected {count} safety function(s), got {len(hs)}; the planner was built with num_h={count}")
+        raise InputError(
+            f"expected {count} safety function(s), got {len(hs)}; the planner was built with num_h={count}"
+        )
     for f in hs:
         if not all(callable(getattr(f, name, None)) for name in ("value", "gradient", "time_derivative")):
             raise InputError(
@@ -124,32 +126,23 @@ def as_list(h: SafetyFunction | Sequence[SafetyFunction], count: int) -> list[Sa
 
 
 def query(h: SafetyFunction, points: Array, t: ArrayLike, gradient: bool = True) -> tuple[Array, Array | None]:
-    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked.
-
-    An h that also offers ``evaluate(points, t) -> (h, grad, dh/dt)`` (``poisson_h.SafetyField``)
-    is queried once for value and gradient instead of twice.
-    """
+    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked."""
     m, d = points.shape
-    evaluate = getattr(h, "evaluate", None) if gradient else None
-    if callable(evaluate):
-        val, grad, _ = evaluate(points, t)
-        val, grad = np.asarray(val, dtype=np.float64), np.asarray(grad, dtype=np.float64)
-    else:
-        val = np.asarray(h.value(points, t), dtype=np.float64)
-        grad = None
+    val = np.asarray(h.value(points, t), dtype=np.float64)
     if val.shape != (m,):
         raise InputError(
             f"{type(h).__name__}.value returned shape {val.shape} for {m} points; it must return (M,) = ({m},)"
         )
     if not np.all(np.isfinite(val)):
-        raise InputError(f"{type(h).__name__}.value returned NaN/inf at points {points[~np.isfinite(val)][:3].tolist()}")
+        bad = points[~np.isfinite(val)][:3].tolist()
+        raise InputError(f"{type(h).__name__}.value returned NaN/inf at points {bad}")
     if not gradient:
         return val, None
-    if grad is None:
-        grad = np.asarray(h.gradient(points, t), dtype=np.float64)
+    grad = np.asarray(h.gradient(points, t), dtype=np.float64)
     if grad.shape != (m, d):
         raise InputError(
-            f"{type(h).__name__}.gradient returned shape {grad.shape} for {m} points; it must return (M, d) = ({m}, {d})"
+            f"{type(h).__name__}.gradient returned shape {grad.shape} for {m} points; "
+            f"it must return (M, d) = ({m}, {d})"
         )
     if not np.all(np.isfinite(grad)):
         raise InputError(f"{type(h).__name__}.gradient returned NaN/inf")

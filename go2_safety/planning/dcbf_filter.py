@@ -108,7 +108,8 @@ class DCBFFilter(Planner):
                 raise InputError(f"{type(f).__name__}.time_derivative must return a finite (M,) array")
             hv[j] = val[0]
             G[j] = grad[0] @ Bp
-            self._l[j] = (s.alpha - 1.0) * val[0] - mdl.dt * hdot[0] - grad[0] @ (mdl.position(pred) - Bp @ u_nom - pk[0])
+            offset = mdl.position(pred) - Bp @ u_nom - pk[0]
+            self._l[j] = (s.alpha - 1.0) * val[0] - mdl.dt * hdot[0] - grad[0] @ offset
         self._q[:m] = -u_nom
         Ax = self._A.data.copy()
         Ax[self._gidx] = G.T.reshape(-1)  # column-major: for each u column, the nh rows

@@ -24,8 +24,8 @@ def spec_from_config(cfg: ControllerConfig, model: Dynamics | None = None, num_h
     return MPCSpec(
         model=model, horizon=cfg.horizon, alpha=0.0 if cfg.kind == "mpc" else cfg.alpha,
         u_lower=-cfg.v_max, u_upper=cfg.v_max, q_pos=cfg.q_pos, q_other=cfg.q_vel, r=cfg.r_vel,
-        q_terminal=cfg.q_terminal, r_rate=cfg.r_rate, slack_penalty=cfg.slack_penalty, slack_quadratic=cfg.slack_quadratic,
-        slack_tol=cfg.slack_tol,
+        q_terminal=cfg.q_terminal, r_rate=cfg.r_rate, slack_penalty=cfg.slack_penalty,
+        slack_quadratic=cfg.slack_quadratic, slack_tol=cfg.slack_tol,
         terminal_margin=cfg.terminal_margin if cfg.kind == "mpc" else None, num_h=num_h, sqp_iters=cfg.sqp_iters,
     )
 

@@ -4,7 +4,8 @@ Not the project's Poisson engine (that is ``poisson_h.SafetyField``); used by th
 only when ``poisson_h`` cannot be imported, and the benchmark says so in its output.
 Per slice: 5-point Laplacian, h = 0 on the border and on free cells 4-adjacent to the
 obstacle, average-flux forcing f = -dh0 * L / A in free space and +dh0 * L / A_obstacle
-inside the obstacle (so h < 0 there, with a gradient), scipy sparse LU. Queries: bilinear in space, linear in time (clamped).
+inside the obstacle (so h < 0 there, with a gradient), scipy sparse LU.
+Queries: bilinear in space, linear in time (clamped).
 """
 
 from __future__ import annotations

@@ -86,10 +86,13 @@ class CondensedPlanner(Planner):
         G = np.empty((N + 1, nh, mdl.d))
         for j, f in enumerate(hs):
             hv[:, j], G[:, j, :] = query(f, pbar, times)
-        # row (i, j): g_{i+1} . p_{i+1}(U) - alpha g_i . p_i(U) + s >= -h_{i+1} + g_{i+1}.pbar_{i+1} + alpha (h_i - g_i.pbar_i)
+        # row (i, j): g_{i+1} . p_{i+1}(U) - alpha g_i . p_i(U) + s
+        #             >= -h_{i+1} + g_{i+1} . pbar_{i+1} + alpha (h_i - g_i . pbar_i)
         gp = np.einsum("ijc,ic->ij", G, pbar)
-        rows_u = np.einsum("ijc,icu->iju", G[1:], self._GamP[1:]) - s.alpha * np.einsum("ijc,icu->iju", G[:-1], self._GamP[:-1])
-        rows_x = np.einsum("ijc,icx->ijx", G[1:], self._PhiP[1:]) - s.alpha * np.einsum("ijc,icx->ijx", G[:-1], self._PhiP[:-1])
+        gu = np.einsum("ijc,icu->iju", G, self._GamP)  # (N+1, nh, Nm)
+        gx = np.einsum("ijc,icx->ijx", G, self._PhiP)  # (N+1, nh, n)
+        rows_u = gu[1:] - s.alpha * gu[:-1]
+        rows_x = gx[1:] - s.alpha * gx[:-1]
         rhs = -hv[1:] + gp[1:] + s.alpha * (hv[:-1] - gp[:-1]) - rows_x @ xk
         Gu, rh = rows_u.reshape(N * nh, N * m), rhs.reshape(-1)
         if s.terminal_margin is not None:
@@ -122,7 +125,8 @@ class CondensedPlanner(Planner):
         self._U = np.concatenate([Uo[m:], Uo[-m:]])
         self._warm = dict(x0=sol["x"], lam_x0=sol["lam_x"], lam_a0=sol["lam_a"])  # active set of the last QP
         return PlanResult(
-            u=u, status="slack" if slack > s.slack_tol else "solved", plan=(self._Phi2 @ xk + self._G2 @ Uo).reshape(N + 1, n),
+            u=u, status="slack" if slack > s.slack_tol else "solved",
+            plan=(self._Phi2 @ xk + self._G2 @ Uo).reshape(N + 1, n),
             h_value=float(hv[0].min()), slack=slack, solve_time_s=time.perf_counter() - t0,
             iterations=iters, inputs=us,
         )

@@ -132,7 +132,9 @@ class RTIPlanner(Planner):
         r_box = r_cbf + self.ns
         r_sl = r_box + N * m
         self.nrows = r_sl + self.ns
-        self._rows = dict(dyn=slice(r_dyn, r_cbf), cbf=slice(r_cbf, r_box), box=slice(r_box, r_sl), sl=slice(r_sl, self.nrows))
+        self._rows = dict(
+            dyn=slice(r_dyn, r_cbf), cbf=slice(r_cbf, r_box), box=slice(r_box, r_sl), sl=slice(r_sl, self.nrows)
+        )
 
         pat = _Pattern()
         ar = np.arange

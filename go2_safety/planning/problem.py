@@ -13,7 +13,8 @@ Problem (paper Sec. III, FTOCP+DCBF; alpha = 0 gives the state-constrained FTOCP
          [terminal set]  h_j(p(xi_N), t_k + N dt) - terminal_margin + s_term >= 0.
 The L1 slack is an exact penalty: for slack_penalty above the largest DCBF multiplier the
 slack is zero whenever the DCBF rows are feasible. The small quadratic term does not change
-that (its gradient is 0 at s = 0) but keeps OSQP's ADMM converging when slack is active. nu_{-1} is the previously applied input.
+that (its gradient is 0 at s = 0) but keeps OSQP's ADMM converging when slack is active.
+nu_{-1} is the previously applied input.
 """
 
 from __future__ import annotations
@@ -103,7 +104,9 @@ class MPCSpec:
         g = np.asarray(goal, dtype=np.float64)
         d = self.model.d
         if g.shape != (d,) or not np.all(np.isfinite(g)):
-            raise InputError(f"goal must be a finite position of shape ({d},) in metres, got {np.asarray(goal).tolist()}")
+            raise InputError(
+                f"goal must be a finite position of shape ({d},) in metres, got {np.asarray(goal).tolist()}"
+            )
         xg = np.zeros(self.model.n)
         xg[list(self.model.position_index)] = g
         return xg

@@ -89,7 +89,10 @@ def simulate(
     if not isinstance(steps, (int, np.integer)) or steps < 1:
         raise InputError(f"steps must be an integer >= 1, got {steps!r}")
     hs = as_list(h, spec.num_h)
-    dist = [] if disturbance is None else (list(disturbance) if isinstance(disturbance, (list, tuple)) else [disturbance])
+    if disturbance is None:
+        dist = []
+    else:
+        dist = list(disturbance) if isinstance(disturbance, (list, tuple)) else [disturbance]
     step_fn = plant if plant is not None else (lambda x, u: mdl.step(x, u))
     xs = np.empty((steps + 1, mdl.n))
     xs[0] = mdl.check_state(x0, "x0")
