@@ -43,13 +43,18 @@ def test_scene_obstacle_passes_through_the_goal(scene):
 
 
 def test_rti_matches_ipopt_on_the_poisson_grid_h(scene):
-    """One RTI iteration per step ends within 2 % of IPOPT's closed-loop cost (it lags the
-    bilinear h's kinks by a step while dodging); two SQP iterations per step within 1 %."""
+    """Pure RTI (one QP per step) ends within 2 % of IPOPT's closed-loop cost (it lags the
+    bilinear h's kinks by a step while dodging); RTI with the extra QP when the plan moved
+    > 5 cm (the configured default) and two SQP iterations per step end within 1 %."""
     arena, spec, h = scene
     goal = np.asarray(arena.goal)
     runs = {}
     two = dataclasses.replace(spec, sqp_iters=2)
-    for name, pl in (("rti", RTIPlanner(spec)), ("sqp2", RTIPlanner(two)), ("ipopt", IpoptPlanner(spec))):
+    planners = (
+        ("rti", RTIPlanner(spec)), ("rti+", RTIPlanner(spec, extra_iter_tol=0.05)), ("sqp2", RTIPlanner(two)),
+        ("ipopt", IpoptPlanner(spec)),
+    )
+    for name, pl in planners:
         tr = simulate(pl, goal.copy(), h, goal, STEPS)
         runs[name] = (tr, stage_costs(spec, tr.xs, tr.us, goal).sum())
         assert all(s != "failed" for s in tr.status), (name, tr.status)
@@ -59,8 +64,9 @@ def test_rti_matches_ipopt_on_the_poisson_grid_h(scene):
         # linearisation error of the bilinear h over one step (RTI) / IPOPT's tolerance
         solved = [k for k, s in enumerate(tr.status) if s == "solved"]
         assert np.all(tr.dcbf_margin[solved] >= -2e-3), (name, tr.dcbf_margin[solved].min())
-    (_, c_r), (_, c_2), (_, c_i) = runs["rti"], runs["sqp2"], runs["ipopt"]
-    print(f"grid h: cost RTI {c_r:.4f} SQP(2) {c_2:.4f} IPOPT {c_i:.4f}; rel RTI {abs(c_r - c_i) / c_i:.2e}, "
-          f"SQP(2) {abs(c_2 - c_i) / c_i:.2e}")
-    assert abs(c_r - c_i) <= 0.02 * c_i
-    assert abs(c_2 - c_i) <= 0.01 * c_i
+    c_i = runs["ipopt"][1]
+    rel = {name: abs(c - c_i) / c_i for name, (_, c) in runs.items()}
+    print("grid h: closed-loop cost rel. to IPOPT " + ", ".join(f"{k} {v:.2e}" for k, v in rel.items()))
+    assert rel["rti"] <= 0.02
+    assert rel["rti+"] <= 0.01
+    assert rel["sqp2"] <= 0.01

@@ -26,6 +26,9 @@ class ControllerConfig(Section):
     kd: PositiveFloat = Field(2.0, description="derivative gain of the PD nominal (double integrator) [1/s]")
     nominal: Literal["p", "pd"] = Field("p", description="DCBF-OP nominal controller: proportional or PD")
     sqp_iters: int = Field(1, ge=1, le=50, description="SQP iterations per step (1 = real-time iteration)")
+    rti_extra_iter_tol: float | None = Field(
+        0.05, gt=0.0, description="RTI: one more QP when the plan moved more than this (None = pure RTI) [m]"
+    )
     slack_penalty: PositiveFloat = Field(1e3, description="exact-penalty weight on DCBF slack [1/m]")
     slack_quadratic: float = Field(
         1e4, ge=0.0, description="quadratic weight on DCBF slack, keeps ADMM converging when slack is active [1/m^2]"

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from go2_safety.config import ArenaConfig, ControllerConfig, PoissonConfig
-from go2_safety.planning.factory import spec_from_config
+from go2_safety.planning.factory import make_planner, spec_from_config
 from go2_safety.planning.mpc_ipopt import IpoptPlanner
 from go2_safety.planning.mpc_osqp import RTIPlanner
 from go2_safety.planning.problem import stage_costs
@@ -91,9 +91,10 @@ def poisson_field(times: np.ndarray, arena: ArenaConfig):
 
 
 def bench_mpc(steps: int = 200, repeats: int = 3) -> dict:
-    """Run the scene with RTI (``repeats`` times: the closed loop is deterministic, so each
-    step's time is the minimum over the repeats, which removes the scheduler spikes of a
-    shared machine), with two SQP iterations per step, and with IPOPT (once)."""
+    """Run the scene with the configured RTI planner (one QP per step, a second one when the
+    plan moved > ``rti_extra_iter_tol``; ``repeats`` times: the closed loop is deterministic,
+    so each step's time is the minimum over the repeats, which removes the scheduler spikes
+    of a shared machine), with pure RTI, with two SQP iterations per step, and with IPOPT."""
     arena = ArenaConfig()
     cfg = ControllerConfig(horizon=20, dt=0.05, v_max=1.5, alpha=0.8)
     spec = spec_from_config(cfg)
@@ -108,11 +109,12 @@ def bench_mpc(steps: int = 200, repeats: int = 3) -> dict:
         tr = simulate(planner, x0, h, goal, steps)
         return tr, float(stage_costs(spec, tr.xs, tr.us, goal).sum())
 
-    rti = [run(RTIPlanner(spec)) for _ in range(max(1, repeats))]
+    rti = [run(make_planner(cfg)) for _ in range(max(1, repeats))]
     tr_r, c_r = rti[0]
     if any(not np.array_equal(t.us, tr_r.us) for t, _ in rti[1:]):
         raise RuntimeError("RTI closed loop is not deterministic across repeats")
     rt = np.min([t.solve_time_s for t, _ in rti], axis=0)
+    tr_p, c_p = run(RTIPlanner(spec))  # pure RTI: one QP every step
     tr_2, c_2 = run(RTIPlanner(dataclasses.replace(spec, sqp_iters=2)))
     tr_i, c_i = run(IpoptPlanner(spec))
     it = tr_i.solve_time_s
@@ -135,6 +137,11 @@ def bench_mpc(steps: int = 200, repeats: int = 3) -> dict:
         "rti_cost": c_r,
         "rti_min_h": float(tr_r.h.min()),
         "rti_statuses": statuses(tr_r),
+        "rti_extra_qp_tol_m": cfg.rti_extra_iter_tol,
+        "rti_extra_qp_fraction": float(np.mean([q > 1 for q in tr_r.qp_solves[1:]])),
+        "rti_pure_median_ms": float(np.median(tr_p.solve_time_s) * 1e3),
+        "rti_pure_p99_ms": float(np.percentile(tr_p.solve_time_s, 99) * 1e3),
+        "rti_pure_cost_rel_diff": abs(c_p - c_i) / c_i,
         "sqp2_median_ms": float(np.median(tr_2.solve_time_s) * 1e3),
         "sqp2_cost_rel_diff": abs(c_2 - c_i) / c_i,
         "sqp2_statuses": statuses(tr_2),

@@ -38,4 +38,7 @@ def make_planner(cfg: ControllerConfig, model: Dynamics | None = None, num_h: in
         return DCBFFilter(spec, nominal)
     if cfg.backend == "ipopt":
         return IpoptPlanner(spec)
-    return RTIPlanner(spec, eps_abs=cfg.osqp_eps, eps_rel=cfg.osqp_eps, max_iter=cfg.osqp_max_iter)
+    return RTIPlanner(
+        spec, extra_iter_tol=cfg.rti_extra_iter_tol, eps_abs=cfg.osqp_eps, eps_rel=cfg.osqp_eps,
+        max_iter=cfg.osqp_max_iter,
+    )

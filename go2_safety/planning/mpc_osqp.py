@@ -101,13 +101,21 @@ class RTIPlanner(Planner):
     only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
     and the command is zero. The first step after ``reset``/``set_guess`` (no shifted plan
     yet) runs up to ``cold_iters`` SQP iterations to converge the initial plan; later steps
-    run ``spec.sqp_iters`` (1 = RTI).
+    run ``spec.sqp_iters`` (1 = RTI). With ``extra_iter_tol`` [m] set, an RTI step whose QP
+    moves a planned position by more than that is followed by one more full-step QP at the
+    new plan (a second SQP iteration only where the linearisation was far off).
     """
 
     def __init__(
-        self, spec: MPCSpec, accept_residual: float = 1e-3, cold_iters: int = 10, **osqp_settings: object
+        self,
+        spec: MPCSpec,
+        accept_residual: float = 1e-3,
+        cold_iters: int = 10,
+        extra_iter_tol: float | None = None,
+        **osqp_settings: object,
     ) -> None:
         self.spec = spec
+        self.extra_iter_tol = extra_iter_tol
         self.accept_residual = float(accept_residual)
         self.cold_iters = max(int(cold_iters), spec.sqp_iters)
         self.settings: dict[str, object] = dict(
@@ -232,20 +240,27 @@ class RTIPlanner(Planner):
         iters = 0
         h_now = 0.0
         n_sqp = s.sqp_iters if self._warm else self.cold_iters
-        for it in range(n_sqp):
+        search = n_sqp > 1  # several SQP iterations: globalised by the merit line search
+        extra = self._warm and n_sqp == 1 and self.extra_iter_tol is not None
+        qps = 0
+        while True:
             hv, G = self._linearise(xbar, ubar, xk, hs, times)
-            if it == 0:
+            if qps == 0:
                 h_now = float(hv[0].min())
             z, n_it, text = self._solve()
             iters += n_it
+            qps += 1
             if z is None:
                 return self._fail(xk, h_now, t0, iters, text)
             xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
-            if n_sqp > 1:
+            if search:
                 xs, us, step_norm = self._line_search(xbar, ubar, xs, us, hs, times, xg)
-                xbar, ubar = xs, us
-                if step_norm < 1e-7:
+                if step_norm < 1e-7 or qps >= n_sqp:
                     break
+            elif not (extra and qps == 1 and self._moved(xs, xbar) > self.extra_iter_tol):
+                break
+            # relinearise at the new plan (RTI's extra full-step QP when the plan moved a lot)
+            xbar, ubar = xs, us
         slack = max(0.0, float(z[self.nx + self.nu :].max())) if self.ns else 0.0
         status = "slack" if slack > s.slack_tol else "solved"
         u = np.clip(us[0], s.u_lower, s.u_upper)
@@ -254,8 +269,13 @@ class RTIPlanner(Planner):
         self._shift(xs, us)
         return PlanResult(
             u=u, status=status, plan=xs, h_value=h_now, slack=slack,
-            solve_time_s=time.perf_counter() - t0, iterations=iters, inputs=us,
+            solve_time_s=time.perf_counter() - t0, iterations=iters, inputs=us, qp_solves=qps,
         )
+
+    def _moved(self, xs: Array, xbar: Array) -> float:
+        """Largest change of a planned position between linearisation point and QP plan [m]."""
+        mdl = self.spec.model
+        return float(np.abs(mdl.position(xs) - mdl.position(xbar)).max())
 
     def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> tuple[Array, Array]:
         """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh), grad."""

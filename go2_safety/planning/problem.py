@@ -140,6 +140,7 @@ class PlanResult:
     h_value: h(x, t) (the smallest over the h's when there are several).
     slack: largest DCBF violation in the solution (0 when none).
     solve_time_s: wall time of the step [s]; iterations: solver iterations (QP or NLP).
+    inputs: (N, m) planned inputs; message: solver status text; qp_solves: QPs this step.
     """
 
     u: Array
@@ -151,6 +152,7 @@ class PlanResult:
     iterations: int
     inputs: Array | None = field(default=None, repr=False)
     message: str = ""
+    qp_solves: int = 1
 
 
 class Planner:

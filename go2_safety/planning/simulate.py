@@ -59,7 +59,8 @@ class RandomBounded:
 class Trajectory:
     """Closed-loop record. xs (K+1, n), us (K, m), h (K+1,) [min over h's], status (K,),
     dcbf_margin (K,) = min_j h_j(x_{k+1}, t_{k+1}) - alpha h_j(x_k, t_k), solve_time_s (K,),
-    slack (K,), plans: list of (N+1, n) predicted states (kept if requested)."""
+    slack (K,), qp_solves (K,) QPs per step, plans: list of (N+1, n) predicted states (kept
+    if requested)."""
 
     xs: Array
     us: Array
@@ -70,6 +71,7 @@ class Trajectory:
     slack: Array
     times: Array
     plans: list[Array]
+    qp_solves: list[int]
 
 
 def simulate(
@@ -98,13 +100,14 @@ def simulate(
     xs[0] = mdl.check_state(x0, "x0")
     us = np.empty((steps, mdl.m))
     times = t0 + mdl.dt * np.arange(steps + 1)
-    status, plans = [], []
+    status, plans, qps = [], [], []
     solve_t, slack = np.empty(steps), np.empty(steps)
     for k in range(steps):
         res = planner.step(xs[k], times[k], h, goal)
         us[k] = res.u
         status.append(res.status)
         solve_t[k], slack[k] = res.solve_time_s, res.slack
+        qps.append(res.qp_solves)
         if keep_plans:
             plans.append(res.plan)
         x_next = np.asarray(step_fn(xs[k], res.u), dtype=np.float64)
@@ -114,4 +117,4 @@ def simulate(
     pos = mdl.position(xs)
     hv = np.stack([query(f, pos, times, gradient=False)[0] for f in hs])  # (nh, K+1)
     margin = (hv[:, 1:] - spec.alpha * hv[:, :-1]).min(axis=0)
-    return Trajectory(xs, us, hv.min(axis=0), status, margin, solve_t, slack, times, plans)
+    return Trajectory(xs, us, hv.min(axis=0), status, margin, solve_t, slack, times, plans, qps)
