@@ -97,21 +97,29 @@ class RTIPlanner(Planner):
     """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
 
     ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on,
-    ``max_iter`` 400). A step whose QP ends at max_iter or "solved inaccurate" is accepted
+    ``max_iter`` 1000). A step whose QP ends at max_iter or "solved inaccurate" is accepted
     only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
     and the command is zero. The first step after ``reset``/``set_guess`` (no shifted plan
     yet) runs up to ``cold_iters`` SQP iterations to converge the initial plan; later steps
-    run ``spec.sqp_iters`` (1 = RTI).
+    run ``spec.sqp_iters`` (1 = RTI). With ``extra_iter_tol`` [m] set, an RTI step whose QP
+    moves a planned position by more than that is followed by one more full-step QP at the
+    new plan (a second SQP iteration only where the linearisation was far off).
     """
 
     def __init__(
-        self, spec: MPCSpec, accept_residual: float = 1e-3, cold_iters: int = 10, **osqp_settings: object
+        self,
+        spec: MPCSpec,
+        accept_residual: float = 1e-3,
+        cold_iters: int = 10,
+        extra_iter_tol: float | None = None,
+        **osqp_settings: object,
     ) -> None:
         self.spec = spec
+        self.extra_iter_tol = extra_iter_tol
         self.accept_residual = float(accept_residual)
         self.cold_iters = max(int(cold_iters), spec.sqp_iters)
         self.settings: dict[str, object] = dict(
-            eps_abs=1e-4, eps_rel=1e-4, max_iter=400, polishing=False, warm_starting=True, verbose=False,
+            eps_abs=1e-4, eps_rel=1e-4, max_iter=1000, polishing=False, warm_starting=True, verbose=False,
             check_termination=5, adaptive_rho_interval=25, scaling=10,
         )
         self.settings.update(osqp_settings)
@@ -132,7 +140,9 @@ class RTIPlanner(Planner):
         r_box = r_cbf + self.ns
         r_sl = r_box + N * m
         self.nrows = r_sl + self.ns
-        self._rows = dict(dyn=slice(r_dyn, r_cbf), cbf=slice(r_cbf, r_box), box=slice(r_box, r_sl), sl=slice(r_sl, self.nrows))
+        self._rows = dict(
+            dyn=slice(r_dyn, r_cbf), cbf=slice(r_cbf, r_box), box=slice(r_box, r_sl), sl=slice(r_sl, self.nrows)
+        )
 
         pat = _Pattern()
         ar = np.arange
@@ -230,20 +240,27 @@ class RTIPlanner(Planner):
         iters = 0
         h_now = 0.0
         n_sqp = s.sqp_iters if self._warm else self.cold_iters
-        for it in range(n_sqp):
+        search = n_sqp > 1  # several SQP iterations: globalised by the merit line search
+        extra = self._warm and n_sqp == 1 and self.extra_iter_tol is not None
+        qps = 0
+        while True:
             hv, G = self._linearise(xbar, ubar, xk, hs, times)
-            if it == 0:
+            if qps == 0:
                 h_now = float(hv[0].min())
             z, n_it, text = self._solve()
             iters += n_it
+            qps += 1
             if z is None:
                 return self._fail(xk, h_now, t0, iters, text)
             xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
-            if n_sqp > 1:
+            if search:
                 xs, us, step_norm = self._line_search(xbar, ubar, xs, us, hs, times, xg)
-                xbar, ubar = xs, us
-                if step_norm < 1e-7:
+                if step_norm < 1e-7 or qps >= n_sqp:
                     break
+            elif not (extra and qps == 1 and self._moved(xs, xbar) > self.extra_iter_tol):
+                break
+            # relinearise at the new plan (RTI's extra full-step QP when the plan moved a lot)
+            xbar, ubar = xs, us
         slack = max(0.0, float(z[self.nx + self.nu :].max())) if self.ns else 0.0
         status = "slack" if slack > s.slack_tol else "solved"
         u = np.clip(us[0], s.u_lower, s.u_upper)
@@ -252,8 +269,13 @@ class RTIPlanner(Planner):
         self._shift(xs, us)
         return PlanResult(
             u=u, status=status, plan=xs, h_value=h_now, slack=slack,
-            solve_time_s=time.perf_counter() - t0, iterations=iters, inputs=us,
+            solve_time_s=time.perf_counter() - t0, iterations=iters, inputs=us, qp_solves=qps,
         )
+
+    def _moved(self, xs: Array, xbar: Array) -> float:
+        """Largest change of a planned position between linearisation point and QP plan [m]."""
+        mdl = self.spec.model
+        return float(np.abs(mdl.position(xs) - mdl.position(xbar)).max())
 
     def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> tuple[Array, Array]:
         """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh), grad."""
@@ -317,7 +339,8 @@ class RTIPlanner(Planner):
             solve_time_s=time.perf_counter() - t0, iterations=iters, message=f"OSQP: {text}",
         )
 
-    def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array) -> float:
+    def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array, mu: float) -> float:
+        """L1 merit: cost + mu (||dynamics defect||_1 + DCBF violation); mu above the QP duals."""
         s, mdl = self.spec, self.spec.model
         cost = float(stage_costs(s, xs, us, xg[list(mdl.position_index)], self._u_prev).sum())
         cost += float((xs[-1] - xg) ** 2 @ s.state_weights(terminal=True))
@@ -329,16 +352,17 @@ class RTIPlanner(Planner):
             viol += np.maximum(0.0, s.alpha * hv[:-1] - hv[1:]).sum()
             if s.terminal_margin is not None:
                 viol += max(0.0, s.terminal_margin - hv[-1])
-        return cost + s.slack_penalty * (defect + viol)
+        return cost + mu * (defect + viol)
 
     def _line_search(self, xbar, ubar, xs, us, hs, times, xg):
         """Backtracking on the L1 merit from (xbar, ubar) toward the QP solution (xs, us)."""
         dx, du = xs - xbar, us - ubar
-        phi0 = self._merit(xbar, ubar, hs, times, xg)
+        mu = max(self.spec.slack_penalty, 2.0 * float(np.abs(self._y).max()))
+        phi0 = self._merit(xbar, ubar, hs, times, xg, mu)
         step = 1.0
         for _ in range(8):
             cx, cu = xbar + step * dx, ubar + step * du
-            if self._merit(cx, cu, hs, times, xg) <= phi0:
+            if self._merit(cx, cu, hs, times, xg, mu) <= phi0:
                 break
             step *= 0.5
         norm = step * float(np.sqrt(np.sum(dx**2) + np.sum(du**2)))
