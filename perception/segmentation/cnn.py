@@ -1,4 +1,4 @@
-"""A small torch CNN segmenter (weights in ``data/models/segnet.pt``, ~30 kB).
+"""A small torch CNN segmenter (weights in ``data/models/segnet.pt``, 10 kB).
 
 The network sees the frame at 160 x 120 (the working image area-downscaled) and outputs
 an obstacle logit per pixel at that size; the score is its sigmoid, upsampled to the
