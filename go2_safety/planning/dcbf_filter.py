@@ -72,7 +72,8 @@ class DCBFFilter(Planner):
         # the DCBF entries (rows < nh, columns < m) in CSC data order: column-major
         self._gidx = np.array([k for c in range(m) for k in range(A.indptr[c], A.indptr[c + 1]) if A.indices[k] < nh])
         self._A = A
-        self._P = sp.triu(sp.diags(np.concatenate([np.ones(m), np.full(nh, 2.0 * spec.slack_quadratic)])), format="csc")
+        k = np.arange(m + nh)
+        self._P = sp.csc_matrix((np.ones(m + nh), (k, k)), shape=(m + nh, m + nh))  # diagonal; data set per step
         self._q = np.concatenate([np.zeros(m), np.full(nh, spec.slack_penalty)])
         self._l = np.concatenate([np.zeros(nh), spec.u_lower, np.zeros(nh)])
         self._u = np.concatenate([np.full(nh, INF), spec.u_upper, np.full(nh, INF)])
@@ -110,15 +111,23 @@ class DCBFFilter(Planner):
             G[j] = grad[0] @ Bp
             offset = mdl.position(pred) - Bp @ u_nom - pk[0]
             self._l[j] = (s.alpha - 1.0) * val[0] - mdl.dt * hdot[0] - grad[0] @ offset
+        # Each DCBF row is divided by its norm |a_j| (slack s_j = |a_j| s'_j, penalties scaled to
+        # match): the same problem, but ADMM converges when a_j is tiny (e.g. dt^2/2 for a
+        # double integrator, where the unscaled row needs thousands of iterations).
+        norm = np.linalg.norm(G, axis=1)
+        norm = np.where(norm > 1e-12, norm, 1.0)
+        self._l[:nh] /= norm
         self._q[:m] = -u_nom
+        self._q[m:] = s.slack_penalty * norm
+        Px = np.concatenate([np.ones(m), 2.0 * s.slack_quadratic * norm**2])
         Ax = self._A.data.copy()
-        Ax[self._gidx] = G.T.reshape(-1)  # column-major: for each u column, the nh rows
+        Ax[self._gidx] = (G / norm[:, None]).T.reshape(-1)  # column-major: per u column, the nh rows
         if self._solver is None:
-            self._A.data = Ax
+            self._A.data, self._P.data = Ax, Px
             self._solver = osqp.OSQP()
             self._solver.setup(self._P, self._q, self._A, self._l, self._u, **self.settings)
         else:
-            self._solver.update(q=self._q, l=self._l, u=self._u, Ax=Ax)
+            self._solver.update(q=self._q, l=self._l, u=self._u, Ax=Ax, Px=Px)
         res = self._solver.solve(raise_error=False)
         ok = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
         z = np.array(res.x)
@@ -130,7 +139,7 @@ class DCBFFilter(Planner):
                 message=f"OSQP: {res.info.status}",
             )
         u = np.clip(z[:m], s.u_lower, s.u_upper)
-        slack = max(0.0, float(z[m:].max()))
+        slack = max(0.0, float((z[m:] * norm).max()))
         return PlanResult(
             u=u, status="slack" if slack > s.slack_tol else "solved", plan=np.vstack([xk, mdl.step(xk, u)]),
             h_value=float(hv.min()), slack=slack, solve_time_s=time.perf_counter() - t0,
