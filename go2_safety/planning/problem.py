@@ -13,7 +13,8 @@ Problem (paper Sec. III, FTOCP+DCBF; alpha = 0 gives the state-constrained FTOCP
          [terminal set]  h_j(p(xi_N), t_k + N dt) - terminal_margin + s_term >= 0.
 The L1 slack is an exact penalty: for slack_penalty above the largest DCBF multiplier the
 slack is zero whenever the DCBF rows are feasible. The small quadratic term does not change
-that (its gradient is 0 at s = 0) but keeps OSQP's ADMM converging when slack is active. nu_{-1} is the previously applied input.
+that (its gradient is 0 at s = 0) but keeps OSQP's ADMM converging when slack is active.
+nu_{-1} is the previously applied input.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ class MPCSpec:
     q_terminal: float = 50.0
     r_rate: float = 0.0
     slack_penalty: float = 1e4
-    slack_quadratic: float = 1e3
+    slack_quadratic: float = 1e4
     slack_tol: float = 1e-4
     terminal_margin: float | None = None
     num_h: int = 1
@@ -103,7 +104,9 @@ class MPCSpec:
         g = np.asarray(goal, dtype=np.float64)
         d = self.model.d
         if g.shape != (d,) or not np.all(np.isfinite(g)):
-            raise InputError(f"goal must be a finite position of shape ({d},) in metres, got {np.asarray(goal).tolist()}")
+            raise InputError(
+                f"goal must be a finite position of shape ({d},) in metres, got {np.asarray(goal).tolist()}"
+            )
         xg = np.zeros(self.model.n)
         xg[list(self.model.position_index)] = g
         return xg
@@ -137,6 +140,7 @@ class PlanResult:
     h_value: h(x, t) (the smallest over the h's when there are several).
     slack: largest DCBF violation in the solution (0 when none).
     solve_time_s: wall time of the step [s]; iterations: solver iterations (QP or NLP).
+    inputs: (N, m) planned inputs; message: solver status text; qp_solves: QPs this step.
     """
 
     u: Array
@@ -148,6 +152,7 @@ class PlanResult:
     iterations: int
     inputs: Array | None = field(default=None, repr=False)
     message: str = ""
+    qp_solves: int = 1
 
 
 class Planner:
