@@ -24,12 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from go2_safety.config import Config
-from go2_safety.errors import BridgeError, PerceptionError
+from go2_safety.errors import BridgeError
 from go2_safety.experiment.annotations import AnnotatedRecorder
 from go2_safety.experiment.outcome import check_truth
 from go2_safety.experiment.pipeline import Pipeline
 from go2_safety.experiment.trial_log import TrialLog
 from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World
+from perception.simscene import configure_for_scenario
 
 log = logging.getLogger(__name__)
 
@@ -62,39 +63,6 @@ class TrialResult:
     mcap: Path | None
     link_faults: list[str] = field(default_factory=list)
     robot_stopped: bool = True   # |v| of the robot < 0.05 m/s at the end of the run
-
-
-def operator_prompts(truth) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
-    """The simulated operator's clicks on the first frame: positive prompts on the ball,
-    negative prompts on the floor and on the robot (full-resolution pixels (u, v))."""
-    ys, xs = np.nonzero(truth.ball_mask)
-    if xs.size == 0:
-        return (), ()
-    c = np.array([xs.mean(), ys.mean()])
-    r = 0.35 * np.sqrt(xs.size / np.pi)
-    pos = c + np.array([[0, 0], [r, 0], [-r, 0], [0, r], [0, -r]])
-    h, w = truth.ball_mask.shape
-    neg = [(w * 0.2, h * 0.2), (w * 0.8, h * 0.2), (w * 0.2, h * 0.8), (w * 0.8, h * 0.8), (w * 0.5, h * 0.5)]
-    ry, rx = np.nonzero(truth.robot_mask)
-    if rx.size:
-        neg.append((float(rx.mean()), float(ry.mean())))
-    return tuple(map(tuple, pos.tolist())), tuple(neg)
-
-
-def with_operator_prompts(config: Config, truth) -> Config:
-    """``config`` with the prompt segmenter's clicks made on ``truth`` (the trial's first frame).
-
-    Every trial is a new scene (ball and ramp elsewhere), so the simulated operator clicks
-    anew, as a real one does before each run; prompts in the config (made for another
-    recording) are replaced. Other segmenters are left as configured.
-    """
-    p = config.perception
-    if p.segmenter != "prompt":
-        return config
-    pos, neg = operator_prompts(truth)
-    if not pos:
-        raise PerceptionError("the ball is not visible in the trial's first frame: the operator cannot prompt it")
-    return config.model_copy(update={"perception": p.model_copy(update={"positive_prompts": pos, "negative_prompts": neg})})
 
 
 def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, duration_s: float = 4.0,
@@ -136,7 +104,8 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         lock = Lockstep(link, sim, clock, timeout=2.0)
         lock.wait_connected()
         first = renderer.render(world.state())
-        pipeline = Pipeline(with_operator_prompts(config, first.truth), controller)
+        # The simulated operator: prompts on the held ball, the ramp's footprint as a static polygon.
+        pipeline = Pipeline(configure_for_scenario(config, scenario), controller)
         link_lost = False
         lost: list[str] = []
         snapshot_every = max(1, int(round(0.25 * fps)))

@@ -70,8 +70,6 @@ def replay_config(config: Config, reader: RecordingReader, camera_topic: str) ->
             raise ConfigError("perception.positive_prompts: the prompt segmenter needs clicks on the obstacle "
                               "(or use perception.segmenter: background / cnn); this recording has no ground-truth "
                               "mask to click on")
-        from go2_safety.experiment.dodgeball import operator_prompts
-
         msg = _first(reader, MASK_TOPIC)
         labels = decode_image(MASK_TOPIC, msg.schema_name, msg.message)
         labels = labels if labels.ndim == 2 else labels[..., 0]
@@ -86,6 +84,23 @@ def replay_config(config: Config, reader: RecordingReader, camera_topic: str) ->
                               "frame; give prompts in the config")
         updates["perception"] = per.model_copy(update={"positive_prompts": pos, "negative_prompts": neg})
     return config.model_copy(update=updates) if updates else config
+
+
+def operator_prompts(truth) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
+    """The simulated operator's clicks on the first frame: positive prompts on the ball,
+    negative prompts on the floor and on the robot (full-resolution pixels (u, v))."""
+    ys, xs = np.nonzero(truth.ball_mask)
+    if xs.size == 0:
+        return (), ()
+    c = np.array([xs.mean(), ys.mean()])
+    r = 0.35 * np.sqrt(xs.size / np.pi)
+    pos = c + np.array([[0, 0], [r, 0], [-r, 0], [0, r], [0, -r]])
+    h, w = truth.ball_mask.shape
+    neg = [(w * 0.2, h * 0.2), (w * 0.8, h * 0.2), (w * 0.2, h * 0.8), (w * 0.8, h * 0.8), (w * 0.5, h * 0.5)]
+    ry, rx = np.nonzero(truth.robot_mask)
+    if rx.size:
+        neg.append((float(rx.mean()), float(ry.mean())))
+    return tuple(map(tuple, pos.tolist())), tuple(neg)
 
 
 def _image_payload(msg):
