@@ -11,13 +11,15 @@ from go2_safety.config import Config, load_config
 from go2_safety.experiment.pipeline import CONTROLLERS
 
 DEFAULT_RECORDING = "data/recordings/dodgeball_seed0.mcap"
+_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_SCENARIO = _ROOT / "configs" / "scenarios" / "experiment.yaml"
 
 
 def _config(path: str | None) -> Config:
     """The config file given, else the repository's configs/sim.yaml, else the built-in defaults."""
     if path:
         return load_config(path)
-    default = Path(__file__).resolve().parents[2] / "configs" / "sim.yaml"
+    default = _ROOT / "configs" / "sim.yaml"
     return load_config(default) if default.is_file() else Config()
 
 
@@ -31,10 +33,17 @@ def _progress(total: int, desc: str):
 def _dodgeball(args: argparse.Namespace) -> int:
     from go2_safety.experiment.campaign import CampaignSpec, run_campaign
     from go2_safety.experiment.report import plot_h_over_time, plot_snapshots, table
-    from go2_safety.scene import ScenarioConfig, load_scenario
+    from go2_safety.scene import load_scenario, scenario_from_dict
 
     cfg = _config(args.config)
-    base = load_scenario(args.scenario) if args.scenario else ScenarioConfig()
+    base = load_scenario(args.scenario or DEFAULT_SCENARIO)
+    if args.speeds or args.robot_start:
+        data = base.model_dump()
+        if args.speeds:
+            data["randomize"]["foot_speed"] = list(args.speeds)
+        if args.robot_start:
+            data["robot_start"] = list(args.robot_start)
+        base = scenario_from_dict(data, "command line")
     controllers = CONTROLLERS if args.controller == "all" else (args.controller,)
     out = Path(args.out)
     spec = CampaignSpec(controllers=controllers, trials=args.trials, seed=args.seed, duration_s=args.duration,
@@ -114,7 +123,11 @@ def register(reg) -> None:
     p.add_argument("--controller", choices=(*CONTROLLERS, "all"), default="all")
     p.add_argument("--trials", type=int, default=20, help="trials per controller")
     p.add_argument("--seed", type=int, default=0, help="base seed of the scenario draws")
-    p.add_argument("--scenario", default=None, help="scenario YAML (default: the built-in one)")
+    p.add_argument("--scenario", default=None, help="scenario YAML (default: configs/scenarios/experiment.yaml)")
+    p.add_argument("--speeds", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                   help="draw the ball's foot speed from [LO, HI] m/s instead of the scenario's range")
+    p.add_argument("--robot-start", type=float, nargs=2, metavar=("X", "Y"), default=None,
+                   help="the position the robot starts at and holds [m]")
     p.add_argument("--config", default=None, help="config YAML (default: configs/sim.yaml)")
     p.add_argument("--duration", type=float, default=4.0, help="simulated length of a trial [s]")
     p.add_argument("--fixed", action="store_true", help="run the scenario as given, no per-trial randomisation")

@@ -79,6 +79,8 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
     """
     from bridge import Go2Link, Lockstep, ManualClock, SimGo2
 
+    if tuple(config.arena.goal) != tuple(scenario.robot_start):  # the robot holds where it starts (paper Sec. V)
+        config = config.model_copy(update={"arena": config.arena.model_copy(update={"goal": tuple(scenario.robot_start)})})
     fps = config.camera.fps
     dt = 1.0 / fps
     n_frames = int(round(duration_s * fps))
