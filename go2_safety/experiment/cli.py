@@ -77,7 +77,7 @@ def _replay(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out/replay") / (Path(args.recording).stem + "_annotated.mcap")
     channels = RecordingReader(args.recording).channels()
     n = channels.get(args.camera_topic)
-    bar = _progress(n.message_count if n and n.message_count else 0, "frames")
+    bar = _progress(n.count if n and n.count else 0, "frames")
     try:
         summary = replay(args.recording, cfg, out, ReplayOptions(args.controller, args.camera_topic,
                                                                  realtime=args.realtime),
