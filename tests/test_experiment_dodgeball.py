@@ -1,0 +1,79 @@
+"""The closed-loop dodgeball experiment (paper Sec. V, Fig. 5) on the simulated Go2.
+
+The paper reports 100 % success for MPC+DCBF and 0 % for state-constrained MPC and the
+DCBF-OP filter, with MPC+DCBF starting to move much earlier. These tests run a few trials
+(the full 20-trial run is in the README's results) and check that ordering by ground truth.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from go2_safety.config import load_config
+from go2_safety.experiment.campaign import CampaignSpec, run_campaign
+from go2_safety.experiment.dodgeball import run_trial
+from go2_safety.scene import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.network
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config(ROOT / "configs" / "sim.yaml")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(ROOT / "configs" / "scenarios" / "experiment.yaml")
+
+
+def test_one_mpc_dcbf_trial_is_safe_and_recorded(config, scenario, tmp_path):
+    res = run_trial(config, scenario, "mpc-dcbf", duration_s=2.5, mcap_path=tmp_path / "t.mcap")
+    s = res.log.summary()
+    assert s["success"], s
+    assert s["min_clearance_m"] > 0.0 and s["min_wall_margin_m"] >= 0.0
+    assert s["statuses"].get("error", 0) == 0
+    assert s["t_first_avoid_s"] is not None and s["t_first_avoid_s"] < 0.25  # paper: "before 0.25 seconds"
+    with open(res.mcap, "rb") as f:
+        summary = make_reader(f).get_summary()
+    topics = {ch.topic for ch in summary.channels.values()}
+    assert {"/camera/image", "/robot/pose", "/safety/h", "/scene", "/planner/command", "/planner/diagnostics",
+            "/truth/ground_truth"} <= topics
+
+
+@pytest.mark.slow
+def test_ordering_of_the_three_controllers(config, scenario):
+    """Paired trials (same scenes for every controller), seed 1, ball speed 2-4 m/s."""
+    result = run_campaign(config, scenario, CampaignSpec(trials=5, seed=1, duration_s=3.0, record=False))
+    agg = result["controllers"]
+    rates = {c: agg[c]["success_rate"] for c in agg}
+    assert rates["mpc-dcbf"] >= 0.8, rates
+    assert rates["mpc-dcbf"] > rates["dcbf-op"], rates
+    assert rates["mpc-dcbf"] >= rates["mpc"], rates
+    # MPC+DCBF starts its avoidance earlier than both baselines (median over the trials).
+    t = {c: agg[c]["median_t_first_avoid_s"] for c in agg}
+    assert t["mpc-dcbf"] < t["mpc"] and t["mpc-dcbf"] < t["dcbf-op"], t
+
+
+def test_cli_json_is_the_last_line_and_figures_are_written(tmp_path):
+    out = tmp_path / "exp"
+    proc = subprocess.run(
+        [sys.executable, "-m", "go2_safety", "-q", "experiment", "dodgeball", "--controller", "all", "--trials", "1",
+         "--seed", "2", "--duration", "1.5", "--no-record", "--out", str(out), "--json"],
+        capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    last = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert set(last["controllers"]) == {"mpc-dcbf", "mpc", "dcbf-op"}
+    for agg in last["controllers"].values():
+        assert 0.0 <= agg["success_rate"] <= 1.0 and agg["trials"] == 1
+        assert {"min_h", "median_t_first_avoid_s", "peak_command_mps", "solve_ms_p50", "solve_ms_p99"} <= set(agg)
+    assert (out / "fig5_h_over_time.png").stat().st_size > 10_000
+    assert (out / "fig5_snapshots.png").stat().st_size > 10_000
+    assert "success" in proc.stdout  # the table
