@@ -33,7 +33,8 @@ class TwoLobe:
     """Paper Ex. 1: h(p) = -b^4 + ||p - r1||^2 ||p - r2||^2 with r1 = (a, c2), r2 = (a, -c2).
 
     A Cassini oval; for b < c2 the unsafe set is two lobes around r1 and r2 (2-D, static).
-    Defaults are the paper's a = 3, b = 1.05 a, c2 = 4.
+    Defaults are the paper's printed a = 3, b = 1.05 a, c2 = 4; ``examples.ex1_h`` uses
+    c2 = 2 (see :mod:`go2_safety.planning.examples` for why).
     """
 
     def __init__(self, a: float = 3.0, b: float | None = None, c2: float = 4.0) -> None:

@@ -244,7 +244,7 @@ class RTIPlanner(Planner):
         extra = self._warm and n_sqp == 1 and self.extra_iter_tol is not None
         qps = 0
         while True:
-            hv, G = self._linearise(xbar, ubar, xk, hs, times)
+            hv = self._linearise(xbar, ubar, xk, hs, times)
             if qps == 0:
                 h_now = float(hv[0].min())
             z, n_it, text = self._solve()
@@ -277,8 +277,8 @@ class RTIPlanner(Planner):
         mdl = self.spec.model
         return float(np.abs(mdl.position(xs) - mdl.position(xbar)).max())
 
-    def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> tuple[Array, Array]:
-        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh), grad."""
+    def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> Array:
+        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh)."""
         s, mdl = self.spec, self.spec.model
         N, n, nh, alpha = s.horizon, mdl.n, s.num_h, s.alpha
         pbar = mdl.position(xbar)
@@ -309,7 +309,7 @@ class RTIPlanner(Planner):
             z = self._z
             z[:n] = xk
         self._z = z
-        return hv, G
+        return hv
 
     def _solve(self) -> tuple[Array | None, int, str]:
         """Solve the QP in place; (z or None when failed, iterations, status text)."""

@@ -138,7 +138,7 @@ class PlanResult:
     status: 'solved' | 'slack' (DCBF rows needed slack: least-violating input) | 'failed'.
     plan: (N+1, n) predicted states (DCBF-OP: (2, n), the one-step prediction).
     h_value: h(x, t) (the smallest over the h's when there are several).
-    slack: largest DCBF violation in the solution (0 when none).
+    slack: largest DCBF violation in the solution (0 when none, nan when 'failed').
     solve_time_s: wall time of the step [s]; iterations: solver iterations (QP or NLP).
     inputs: (N, m) planned inputs; message: solver status text; qp_solves: QPs this step.
     """
