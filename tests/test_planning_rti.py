@@ -109,7 +109,8 @@ def test_double_integrator_in_3d_stops_before_a_plane():
     mdl = DoubleIntegrator(0.05, dim=3)
     spec = MPCSpec(model=mdl, horizon=20, alpha=0.8, u_lower=-3.0, u_upper=3.0, q_other=0.5, r=0.1)
     h = HalfSpace([0.0, 0.0, 1.0], 1.0)  # z <= 1
-    tr = simulate(RTIPlanner(spec), np.zeros(6), h, np.array([0.5, -0.5, 2.0]), 120)
+    pl = RTIPlanner(spec, eps_abs=1e-6, eps_rel=1e-6, max_iter=4000)  # checked to 1e-4: solve tighter
+    tr = simulate(pl, np.zeros(6), h, np.array([0.5, -0.5, 2.0]), 120)
     assert tr.h.min() >= -1e-4 and np.all(tr.dcbf_margin >= -1e-4)
     np.testing.assert_allclose(tr.xs[-1, :2], [0.5, -0.5], atol=0.02)
     assert tr.xs[-1, 2] > 0.9

@@ -96,7 +96,7 @@ class FastOSQP:
 class RTIPlanner(Planner):
     """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
 
-    ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on,
+    ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on, rho 0.02,
     ``max_iter`` 1000). A step whose QP ends at max_iter or "solved inaccurate" is accepted
     only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
     and the command is zero. The first step after ``reset``/``set_guess`` (no shifted plan
@@ -120,7 +120,7 @@ class RTIPlanner(Planner):
         self.cold_iters = max(int(cold_iters), spec.sqp_iters)
         self.settings: dict[str, object] = dict(
             eps_abs=1e-4, eps_rel=1e-4, max_iter=1000, polishing=False, warm_starting=True, verbose=False,
-            check_termination=5, adaptive_rho_interval=25, scaling=10,
+            check_termination=5, adaptive_rho_interval=25, scaling=10, rho=0.02,
         )
         self.settings.update(osqp_settings)
         self._build()
