@@ -254,7 +254,12 @@ class RTIPlanner(Planner):
                 return self._fail(xk, h_now, t0, iters, text)
             xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
             if search:
-                xs, us, step_norm = self._line_search(xbar, ubar, xs, us, hs, times, xg)
+                found = self._line_search(xbar, ubar, xs, us, hs, times, xg)
+                if found is None:  # no merit decrease: keep the first QP's plan (as RTI), or the last iterate
+                    if qps > 1:
+                        xs, us = xbar, ubar
+                    break
+                xs, us, step_norm = found
                 if step_norm < 1e-7 or qps >= n_sqp:
                     break
             elif not (extra and qps == 1 and self._moved(xs, xbar) > self.extra_iter_tol):
@@ -355,18 +360,20 @@ class RTIPlanner(Planner):
         return cost + mu * (defect + viol)
 
     def _line_search(self, xbar, ubar, xs, us, hs, times, xg):
-        """Backtracking on the L1 merit from (xbar, ubar) toward the QP solution (xs, us)."""
+        """Backtracking (1, 1/2, 1/4, 1/8) on the L1 merit from (xbar, ubar) toward the QP
+        solution (xs, us): (accepted states, inputs, step length), or None if no trial
+        decreased the merit."""
         dx, du = xs - xbar, us - ubar
         mu = max(self.spec.slack_penalty, 2.0 * float(np.abs(self._y).max()))
         phi0 = self._merit(xbar, ubar, hs, times, xg, mu)
+        tol = 1e-9 * max(1.0, abs(phi0))  # round-off and the QP tolerance: not a decrease to demand
         step = 1.0
-        for _ in range(8):
+        for _ in range(4):
             cx, cu = xbar + step * dx, ubar + step * du
-            if self._merit(cx, cu, hs, times, xg, mu) <= phi0:
-                break
+            if self._merit(cx, cu, hs, times, xg, mu) <= phi0 + tol:
+                return cx, cu, step * float(np.sqrt(np.sum(dx**2) + np.sum(du**2)))
             step *= 0.5
-        norm = step * float(np.sqrt(np.sum(dx**2) + np.sum(du**2)))
-        return cx, cu, norm
+        return None
 
     def _shift(self, xs: Array, us: Array) -> None:
         """Next linearisation point and warm start: the plan moved one step forward."""
