@@ -7,7 +7,9 @@ Each :meth:`SafetyFieldBuilder.step`:
    (a sub-cell shift marks every cell the shifted layer overlaps, so it errs towards
    occupied; cells shifted off the grid are dropped). Buffering commutes with translation,
    so buffering once before advecting equals advecting then buffering;
-3. solves all K+1 slices in one batch, warm-started from the previous step's slices;
+3. solves, in one batch warm-started from the previous step's slices, every slice whose
+   buffered occupancy changed since the previous step (a slice equal to the previous step's
+   slice of the same index keeps its solution: a still scene costs only the setup);
 4. returns a :class:`SafetyField` and records :attr:`last_diagnostics`.
 """
 
@@ -40,6 +42,7 @@ class BuildDiagnostics:
     setup_s: float  #: wall time of buffering, advection and forcing [s]
     converged: bool
     warm: bool  #: the solve was warm-started
+    solved_slices: int = -1  #: slices solved this step (the others were unchanged and kept); -1 = not recorded
 
 
 def _cell_shifts(d: float) -> tuple[int, ...]:
@@ -99,13 +102,16 @@ class SafetyFieldBuilder:
         self.poisson = poisson
         self.solver = PoissonSolver(poisson, geometry.resolution)
         self._previous: NDArray[np.float64] | None = None
+        self._previous_slices: NDArray[np.bool_] | None = None
+        self._previous_residual = 0.0
         self._static_key: bytes | None = None
         self._static_buffered: NDArray[np.bool_] | None = None
         self.last_diagnostics: BuildDiagnostics | None = None
 
     def reset(self) -> None:
-        """Forget the warm start (e.g. after a scene change)."""
+        """Forget the warm start and the kept slices (e.g. after a scene change)."""
         self._previous = None
+        self._previous_slices = None
 
     def _buffer(self, occ: NDArray[np.bool_]) -> NDArray[np.bool_]:
         if self.footprint is None:
@@ -175,13 +181,27 @@ class SafetyFieldBuilder:
     def _solve(self, slices: NDArray[np.bool_], t0: float, start: float) -> SafetyField:
         if not np.isfinite(t0):
             raise InputError(f"t0 must be a finite time in seconds, got {t0}")
-        f, dirichlet = self.solver.problem(slices)
+        prev, prev_slices = self._previous, self._previous_slices
+        warm = prev is not None and prev_slices is not None and prev.shape == slices.shape
+        if warm:
+            changed = np.array([not np.array_equal(a, b) for a, b in zip(slices, prev_slices)])
+        else:
+            changed = np.ones(len(slices), bool)
+        h = prev.copy() if warm else np.zeros(slices.shape)
+        # worst residual over the slices returned: the kept slices' (from earlier steps) and the new ones
+        residual = self._previous_residual if warm and not changed.all() else 0.0
+        cycles, solve_s, converged = 0, 0.0, True
         setup = time.perf_counter() - start
-        warm = self._previous is not None and self._previous.shape == f.shape
-        h, info = self.solver.solve(f, dirichlet, self._previous if warm else None)
-        self._previous = h
+        if changed.any():
+            f, dirichlet = self.solver.problem(slices[changed])
+            setup = time.perf_counter() - start
+            h_new, info = self.solver.solve(f, dirichlet, prev[changed] if warm else None)
+            h[changed] = h_new
+            residual = max(residual, info.residual)
+            cycles, solve_s, converged = info.cycles, info.seconds, info.converged
+        self._previous, self._previous_slices, self._previous_residual = h, slices.copy(), residual
         self.last_diagnostics = BuildDiagnostics(
-            residual=info.residual, cycles=info.cycles, solve_s=info.seconds, setup_s=setup,
-            converged=info.converged, warm=warm,
+            residual=residual, cycles=cycles, solve_s=solve_s, setup_s=setup,
+            converged=converged, warm=warm, solved_slices=int(changed.sum()),
         )
         return SafetyField(h, self.geometry, t0, self.poisson.slice_dt)

@@ -59,6 +59,30 @@ class CpuMultigridPCG:
         self.pre, self.post, self.coarse_sweeps, self.coarsest = pre, post, coarse_sweeps, coarsest
         self.threads = threads
         self.dtype = np.dtype(dtype)
+        self._ws: dict[str, np.ndarray] = {}
+        self._ws_key: tuple[int, int, int] | None = None
+
+    def _workspace(self, nb: int, rows: int, cols: int) -> dict[str, np.ndarray]:
+        """Arrays of the last batch shape, kept between calls (not thread-safe).
+
+        Reusing them matters: fresh multi-MB arrays come from mmap and page-fault on first
+        touch, which cost as much as the solve itself when the solver ran inside the builder.
+        Halo entries are zero from allocation and never written; everything else is
+        overwritten by each solve before it is read.
+        """
+        if self._ws_key != (nb, rows, cols):
+            off, hs, ws = level_shapes(rows, cols, self.coarsest)
+            total = int(off[-1] + (hs[-1] + 2) * (ws[-1] + 2))
+            n0 = (rows + 2) * (cols + 2)
+            dt = self.dtype
+            self._ws = dict(
+                off=off, hs=hs, ws=ws, red=checkerboard(off, hs, ws, dt), c=np.array([0.25, 4.0, 0.75], dt),
+                x=np.zeros((nb, rows + 2, cols + 2)), b=np.zeros((nb, rows + 2, cols + 2)),
+                r=np.zeros((nb, n0)), p=np.zeros((nb, n0)), ap=np.zeros((nb, n0)), t=np.zeros((nb, n0), dt),
+                **{k: np.zeros((nb, total), dt) for k in ("U", "WR", "WB", "E", "R")},
+            )
+            self._ws_key = (nb, rows, cols)
+        return self._ws
 
     def solve(
         self,
@@ -90,23 +114,21 @@ class CpuMultigridPCG:
         if self.threads is not None:
             numba.set_num_threads(self.threads)
         nb, rows, cols = f.shape
-        off, hs, ws = level_shapes(rows, cols, self.coarsest)
-        total = int(off[-1] + (hs[-1] + 2) * (ws[-1] + 2))
+        ws_ = self._workspace(nb, rows, cols)
+        x, b, U = ws_["x"], ws_["b"], ws_["U"]
         n0 = (rows + 2) * (cols + 2)
-        dt = self.dtype
-
         unknown = ~dirichlet
-        U = np.zeros((nb, total), dt)
         U[:, :n0].reshape(nb, rows + 2, cols + 2)[:, 1:-1, 1:-1] = unknown
-        x = np.zeros((nb, rows + 2, cols + 2))
+        x.fill(0.0)
         xi = x[:, 1:-1, 1:-1]
         if x0 is not None:
             np.copyto(xi, np.asarray(x0, np.float64), where=unknown)
         if values is not None:
             np.copyto(xi, np.asarray(values, np.float64), where=dirichlet)
-        b = np.zeros_like(x)
-        b[:, 1:-1, 1:-1] = np.where(unknown, -(resolution**2) * f, 0.0)
-        scale = np.abs(b).max(axis=(1, 2))
+        bi = b[:, 1:-1, 1:-1]
+        np.multiply(f, -(resolution**2), out=bi)
+        bi[dirichlet] = 0.0
+        scale = np.abs(bi).max(axis=(1, 2))
         if values is not None:
             scale = scale + 4.0 * np.abs(np.where(dirichlet, values, 0.0)).max(axis=(1, 2))
         scale = np.maximum(scale, 1e-300)
@@ -114,10 +136,9 @@ class CpuMultigridPCG:
         iters = np.zeros(nb, np.int64)
         rmax = np.zeros(nb)
         pcg_batch(
-            x.reshape(nb, n0), b.reshape(nb, n0), U, np.empty_like(U), np.empty_like(U), checkerboard(off, hs, ws, dt),
-            np.zeros_like(U), np.zeros_like(U), np.zeros((nb, n0)), np.zeros((nb, n0)), np.zeros((nb, n0)),
-            off, hs, ws, self.pre, self.post, self.coarse_sweeps, tol * scale, max_cycles,
-            np.zeros((nb, n0), dt), np.array([0.25, 4.0, 0.75], dt), iters, rmax,
+            x.reshape(nb, n0), b.reshape(nb, n0), U, ws_["WR"], ws_["WB"], ws_["red"], ws_["E"], ws_["R"],
+            ws_["r"], ws_["p"], ws_["ap"], ws_["off"], ws_["hs"], ws_["ws"], self.pre, self.post,
+            self.coarse_sweeps, tol * scale, max_cycles, ws_["t"], ws_["c"], iters, rmax,
         )
         rel = rmax / scale
         worst = float(rel.max())

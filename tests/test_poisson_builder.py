@@ -93,3 +93,23 @@ def test_bad_input(static, layers, vel, match):
 def test_bad_time():
     with pytest.raises(InputError, match="t0"):
         SafetyFieldBuilder(G, FP, CFG).step(WALLS, [], np.zeros((0, 2)), t0=float("nan"))
+
+
+def test_unchanged_slices_are_kept_and_changed_ones_match_the_direct_solve():
+    """Only the velocity changes: slice 0 (t = t0, no advection) is kept, slices 1..K re-solved."""
+    b = SafetyFieldBuilder(G, FP, CFG)
+    b.step(WALLS, [ball(1.0)], [V], t0=0.0)
+    first = b.last_diagnostics
+    assert first.solved_slices == CFG.slices
+    field = b.step(WALLS, [ball(1.0)], [(0.0, -0.5)], t0=1.0 / 60)
+    d = b.last_diagnostics
+    assert d.warm and d.converged and d.solved_slices == CFG.slices - 1
+    for k in range(CFG.slices):
+        occ = buffer_occupancy(WALLS | ball(1.0, 1.5 - 0.05 * k), RES, FP, yaw=None)  # moved down 1 cell/slice
+        h_ref = solve_direct(average_flux_forcing(occ, RES), dirichlet_mask(occ), RES)
+        assert np.abs(field.slices[k] - h_ref).max() / np.abs(h_ref).max() < 1e-3
+    b.step(WALLS, [ball(1.0)], [(0.0, -0.5)], t0=2.0 / 60)  # still scene: nothing to solve
+    assert b.last_diagnostics.solved_slices == 0 and b.last_diagnostics.cycles == 0
+    b.reset()
+    b.step(WALLS, [ball(1.0)], [(0.0, -0.5)], t0=3.0 / 60)
+    assert b.last_diagnostics.solved_slices == CFG.slices and not b.last_diagnostics.warm
