@@ -96,7 +96,7 @@ class FastOSQP:
 class RTIPlanner(Planner):
     """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
 
-    ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on,
+    ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on, rho 0.02,
     ``max_iter`` 1000). A step whose QP ends at max_iter or "solved inaccurate" is accepted
     only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
     and the command is zero. The first step after ``reset``/``set_guess`` (no shifted plan
@@ -120,7 +120,7 @@ class RTIPlanner(Planner):
         self.cold_iters = max(int(cold_iters), spec.sqp_iters)
         self.settings: dict[str, object] = dict(
             eps_abs=1e-4, eps_rel=1e-4, max_iter=1000, polishing=False, warm_starting=True, verbose=False,
-            check_termination=5, adaptive_rho_interval=25, scaling=10,
+            check_termination=5, adaptive_rho_interval=25, scaling=10, rho=0.02,
         )
         self.settings.update(osqp_settings)
         self._build()
@@ -244,7 +244,7 @@ class RTIPlanner(Planner):
         extra = self._warm and n_sqp == 1 and self.extra_iter_tol is not None
         qps = 0
         while True:
-            hv, G = self._linearise(xbar, ubar, xk, hs, times)
+            hv = self._linearise(xbar, ubar, xk, hs, times)
             if qps == 0:
                 h_now = float(hv[0].min())
             z, n_it, text = self._solve()
@@ -277,8 +277,8 @@ class RTIPlanner(Planner):
         mdl = self.spec.model
         return float(np.abs(mdl.position(xs) - mdl.position(xbar)).max())
 
-    def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> tuple[Array, Array]:
-        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh), grad."""
+    def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> Array:
+        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh)."""
         s, mdl = self.spec, self.spec.model
         N, n, nh, alpha = s.horizon, mdl.n, s.num_h, s.alpha
         pbar = mdl.position(xbar)
@@ -309,7 +309,7 @@ class RTIPlanner(Planner):
             z = self._z
             z[:n] = xk
         self._z = z
-        return hv, G
+        return hv
 
     def _solve(self) -> tuple[Array | None, int, str]:
         """Solve the QP in place; (z or None when failed, iterations, status text)."""
