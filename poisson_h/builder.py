@@ -7,7 +7,9 @@ Each :meth:`SafetyFieldBuilder.step`:
    (a sub-cell shift marks every cell the shifted layer overlaps, so it errs towards
    occupied; cells shifted off the grid are dropped). Buffering commutes with translation,
    so buffering once before advecting equals advecting then buffering;
-3. solves all K+1 slices in one batch, warm-started from the previous step's slices;
+3. solves, in one batch warm-started from the previous step's slices, every slice whose
+   buffered occupancy changed since the previous step (a slice equal to the previous step's
+   slice of the same index keeps its solution: a still scene costs only the setup);
 4. returns a :class:`SafetyField` and records :attr:`last_diagnostics`.
 """
 
@@ -40,27 +42,49 @@ class BuildDiagnostics:
     setup_s: float  #: wall time of buffering, advection and forcing [s]
     converged: bool
     warm: bool  #: the solve was warm-started
+    solved_slices: int = -1  #: slices solved this step (the others were unchanged and kept); -1 = not recorded
+
+
+def _cell_shifts(d: float) -> tuple[int, ...]:
+    """Integer shifts whose union covers a shift by d cells: (round(d),) or (floor(d), floor(d) + 1)."""
+    if abs(d - round(d)) < 1e-9:
+        return (int(round(d)),)
+    lo = int(np.floor(d))
+    return (lo, lo + 1)
+
+
+def _or_shifted(out: NDArray[np.bool_], src: NDArray[np.bool_], row0: int, col0: int, dr: float, dc: float) -> None:
+    """out |= src placed with its corner at (row0, col0) and shifted by (dr, dc) cells, clipped to out."""
+    rows, cols = out.shape
+    h, w = src.shape
+    for sr in _cell_shifts(dr):
+        for sc in _cell_shifts(dc):
+            r0, c0 = row0 + sr, col0 + sc
+            a0, b0 = max(r0, 0), max(c0, 0)
+            a1, b1 = min(r0 + h, rows), min(c0 + w, cols)
+            if a0 < a1 and b0 < b1:
+                out[a0:a1, b0:b1] |= src[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0]
+
+
+def _occupied_box(layer: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], int, int]:
+    """(the smallest sub-array holding every occupied cell, its first row, its first column)."""
+    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(layer).view(np.uint8))
+    return layer[y : y + h, x : x + w], y, x
 
 
 def shift_layer(layer: NDArray[np.bool_], shift_xy: tuple[float, float], resolution: float) -> NDArray[np.bool_]:
     """Translate a bool grid (rows, cols) by a world displacement (dx, dy) [m].
 
-    A cell is occupied after the shift if the shifted layer overlaps it at all (bilinear
-    weights > 0); integer-cell shifts are exact. Cells moved off the grid are dropped.
+    A cell is occupied after the shift if the shifted layer overlaps it at all: a sub-cell
+    shift d marks the union of the shifts floor(d) and floor(d) + 1 (per axis), so it errs
+    towards occupied; integer-cell shifts are exact. Cells moved off the grid are dropped.
+    (The union of up to 4 integer shifts of the occupied bounding box replaced an OpenCV
+    bilinear warp of the whole grid: 27 us -> about 5 us per layer and slice.)
     """
-    dc = shift_xy[0] / resolution
-    dr = -shift_xy[1] / resolution  # rows run along -y
-    if abs(dc - round(dc)) < 1e-9 and abs(dr - round(dr)) < 1e-9:
-        out = np.zeros_like(layer)
-        r, c = int(round(dr)), int(round(dc))
-        rows, cols = layer.shape
-        src = layer[max(0, -r) : rows - max(0, r), max(0, -c) : cols - max(0, c)]
-        out[max(0, r) : max(0, r) + src.shape[0], max(0, c) : max(0, c) + src.shape[1]] = src
-        return out
-    m = np.float32([[1.0, 0.0, dc], [0.0, 1.0, dr]])
-    moved = cv2.warpAffine(layer.astype(np.float32), m, (layer.shape[1], layer.shape[0]), flags=cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    return moved > 1e-4
+    out = np.zeros_like(layer)
+    box, r0, c0 = _occupied_box(layer)
+    _or_shifted(out, box, r0, c0, -shift_xy[1] / resolution, shift_xy[0] / resolution)  # rows run along -y
+    return out
 
 
 class SafetyFieldBuilder:
@@ -78,13 +102,16 @@ class SafetyFieldBuilder:
         self.poisson = poisson
         self.solver = PoissonSolver(poisson, geometry.resolution)
         self._previous: NDArray[np.float64] | None = None
+        self._previous_slices: NDArray[np.bool_] | None = None
+        self._previous_residual = 0.0
         self._static_key: bytes | None = None
         self._static_buffered: NDArray[np.bool_] | None = None
         self.last_diagnostics: BuildDiagnostics | None = None
 
     def reset(self) -> None:
-        """Forget the warm start (e.g. after a scene change)."""
+        """Forget the warm start and the kept slices (e.g. after a scene change)."""
         self._previous = None
+        self._previous_slices = None
 
     def _buffer(self, occ: NDArray[np.bool_]) -> NDArray[np.bool_]:
         if self.footprint is None:
@@ -113,11 +140,11 @@ class SafetyFieldBuilder:
             self._static_buffered, self._static_key = self._buffer(static), key
         n = self.poisson.slices
         out = np.repeat(self._static_buffered[None], n, axis=0)
+        cells = self.poisson.slice_dt / self.geometry.resolution  # [cells per (m/s)] per slice
         for layer, v in zip(layers, vel):
-            buf = self._buffer(layer)
+            box, r0, c0 = _occupied_box(self._buffer(layer))
             for k in range(n):
-                out[k] |= shift_layer(buf, (v[0] * k * self.poisson.slice_dt, v[1] * k * self.poisson.slice_dt),
-                                      self.geometry.resolution)
+                _or_shifted(out[k], box, r0, c0, -v[1] * k * cells, v[0] * k * cells)  # rows run along -y
         return out
 
     def step(
@@ -154,13 +181,27 @@ class SafetyFieldBuilder:
     def _solve(self, slices: NDArray[np.bool_], t0: float, start: float) -> SafetyField:
         if not np.isfinite(t0):
             raise InputError(f"t0 must be a finite time in seconds, got {t0}")
-        f, dirichlet = self.solver.problem(slices)
+        prev, prev_slices = self._previous, self._previous_slices
+        warm = prev is not None and prev_slices is not None and prev.shape == slices.shape
+        if warm:
+            changed = np.array([not np.array_equal(a, b) for a, b in zip(slices, prev_slices)])
+        else:
+            changed = np.ones(len(slices), bool)
+        h = prev.copy() if warm else np.zeros(slices.shape)
+        # worst residual over the slices returned: the kept slices' (from earlier steps) and the new ones
+        residual = self._previous_residual if warm and not changed.all() else 0.0
+        cycles, solve_s, converged = 0, 0.0, True
         setup = time.perf_counter() - start
-        warm = self._previous is not None and self._previous.shape == f.shape
-        h, info = self.solver.solve(f, dirichlet, self._previous if warm else None)
-        self._previous = h
+        if changed.any():
+            f, dirichlet = self.solver.problem(slices[changed])
+            setup = time.perf_counter() - start
+            h_new, info = self.solver.solve(f, dirichlet, prev[changed] if warm else None)
+            h[changed] = h_new
+            residual = max(residual, info.residual)
+            cycles, solve_s, converged = info.cycles, info.seconds, info.converged
+        self._previous, self._previous_slices, self._previous_residual = h, slices.copy(), residual
         self.last_diagnostics = BuildDiagnostics(
-            residual=info.residual, cycles=info.cycles, solve_s=info.seconds, setup_s=setup,
-            converged=info.converged, warm=warm,
+            residual=residual, cycles=cycles, solve_s=solve_s, setup_s=setup,
+            converged=converged, warm=warm, solved_slices=int(changed.sum()),
         )
         return SafetyField(h, self.geometry, t0, self.poisson.slice_dt)
