@@ -39,7 +39,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def register(reg) -> None:
-    p = reg.paper("fig3", "Ex. 1 / Fig. 3: MPC+DCBF vs DCBF-OP around the two-lobe obstacle", _fig3)
+    p = reg.paper("fig3", "Ex. 1 / Fig. 3: MPC+DCBF vs DCBF-OP around the Cassini-oval obstacle", _fig3)
     p.add_argument("--starts", type=int, default=22, help="number of initial conditions (>= 20 in the tests)")
     reg.paper("fig4", "Ex. 2 / Fig. 4: inputs and ISSf of alpha = 0 vs alpha = exp(-dt)", _fig4)
     b = reg.bench("mpc", "RTI (OSQP) vs IPOPT per-step time and cost on a Poisson h with a moving obstacle", _bench)
