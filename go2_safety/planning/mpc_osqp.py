@@ -96,7 +96,7 @@ class FastOSQP:
 class RTIPlanner(Planner):
     """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
 
-    ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on,
+    ``osqp_settings`` override the defaults (eps 1e-4, polishing off, warm start on, rho 0.02,
     ``max_iter`` 1000). A step whose QP ends at max_iter or "solved inaccurate" is accepted
     only when its primal residual is below ``accept_residual``; otherwise it is 'failed'
     and the command is zero. The first step after ``reset``/``set_guess`` (no shifted plan
@@ -120,7 +120,7 @@ class RTIPlanner(Planner):
         self.cold_iters = max(int(cold_iters), spec.sqp_iters)
         self.settings: dict[str, object] = dict(
             eps_abs=1e-4, eps_rel=1e-4, max_iter=1000, polishing=False, warm_starting=True, verbose=False,
-            check_termination=5, adaptive_rho_interval=25, scaling=10,
+            check_termination=5, adaptive_rho_interval=25, scaling=10, rho=0.02,
         )
         self.settings.update(osqp_settings)
         self._build()
@@ -244,7 +244,7 @@ class RTIPlanner(Planner):
         extra = self._warm and n_sqp == 1 and self.extra_iter_tol is not None
         qps = 0
         while True:
-            hv, G = self._linearise(xbar, ubar, xk, hs, times)
+            hv = self._linearise(xbar, ubar, xk, hs, times)
             if qps == 0:
                 h_now = float(hv[0].min())
             z, n_it, text = self._solve()
@@ -254,7 +254,12 @@ class RTIPlanner(Planner):
                 return self._fail(xk, h_now, t0, iters, text)
             xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
             if search:
-                xs, us, step_norm = self._line_search(xbar, ubar, xs, us, hs, times, xg)
+                found = self._line_search(xbar, ubar, xs, us, hs, times, xg)
+                if found is None:  # no merit decrease: keep the first QP's plan (as RTI), or the last iterate
+                    if qps > 1:
+                        xs, us = xbar, ubar
+                    break
+                xs, us, step_norm = found
                 if step_norm < 1e-7 or qps >= n_sqp:
                     break
             elif not (extra and qps == 1 and self._moved(xs, xbar) > self.extra_iter_tol):
@@ -277,8 +282,8 @@ class RTIPlanner(Planner):
         mdl = self.spec.model
         return float(np.abs(mdl.position(xs) - mdl.position(xbar)).max())
 
-    def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> tuple[Array, Array]:
-        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh), grad."""
+    def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> Array:
+        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh)."""
         s, mdl = self.spec, self.spec.model
         N, n, nh, alpha = s.horizon, mdl.n, s.num_h, s.alpha
         pbar = mdl.position(xbar)
@@ -309,7 +314,7 @@ class RTIPlanner(Planner):
             z = self._z
             z[:n] = xk
         self._z = z
-        return hv, G
+        return hv
 
     def _solve(self) -> tuple[Array | None, int, str]:
         """Solve the QP in place; (z or None when failed, iterations, status text)."""
@@ -355,18 +360,20 @@ class RTIPlanner(Planner):
         return cost + mu * (defect + viol)
 
     def _line_search(self, xbar, ubar, xs, us, hs, times, xg):
-        """Backtracking on the L1 merit from (xbar, ubar) toward the QP solution (xs, us)."""
+        """Backtracking (1, 1/2, 1/4, 1/8) on the L1 merit from (xbar, ubar) toward the QP
+        solution (xs, us): (accepted states, inputs, step length), or None if no trial
+        decreased the merit."""
         dx, du = xs - xbar, us - ubar
         mu = max(self.spec.slack_penalty, 2.0 * float(np.abs(self._y).max()))
         phi0 = self._merit(xbar, ubar, hs, times, xg, mu)
+        tol = 1e-9 * max(1.0, abs(phi0))  # round-off and the QP tolerance: not a decrease to demand
         step = 1.0
-        for _ in range(8):
+        for _ in range(4):
             cx, cu = xbar + step * dx, ubar + step * du
-            if self._merit(cx, cu, hs, times, xg, mu) <= phi0:
-                break
+            if self._merit(cx, cu, hs, times, xg, mu) <= phi0 + tol:
+                return cx, cu, step * float(np.sqrt(np.sum(dx**2) + np.sum(du**2)))
             step *= 0.5
-        norm = step * float(np.sqrt(np.sum(dx**2) + np.sum(du**2)))
-        return cx, cu, norm
+        return None
 
     def _shift(self, xs: Array, us: Array) -> None:
         """Next linearisation point and warm start: the plan moved one step forward."""
