@@ -47,6 +47,7 @@ def confirm(cfg: Config, controller: str, assume_yes: bool, stream=None) -> bool
 
 def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = False,
              duration_s: float | None = None) -> int:
+    """Run until the camera source ends, ``duration_s`` [s] passes, Ctrl-C or an e-stop; returns the exit code."""
     from bridge import Go2Link
     from perception.sources import open_source
 
@@ -54,8 +55,19 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
     if not confirm(cfg, controller, assume_yes):
         return 1
     out = Path(cfg.recording.out_dir) / f"run_{time.strftime('%Y%m%d_%H%M%S')}_{controller}.mcap"
+    if cfg.camera.source == "mcap":
+        # A dry run from a recording: frames paced at their recorded rate and stamped on
+        # arrival, so the pipeline sees them as a live camera; what the config lacks for
+        # that recording (homography, prompts) comes from the recording as in `replay`.
+        from go2_safety.experiment.replay import replay_config
+        from go2_safety.recording import RecordingReader
+        from perception.sources.mcap import McapSource
+
+        cfg = replay_config(cfg, RecordingReader(cfg.camera.uri), cfg.camera.topic)
+        source, restamp = McapSource(cfg.camera.uri, cfg.camera.topic, realtime=True), True
+    else:
+        source, restamp = open_source(cfg), False
     pipeline = Pipeline(cfg, controller)
-    source = open_source(cfg)
     t_end = None if duration_s is None else time.monotonic() + duration_s
     with Go2Link(cfg.bridge) as link:
         link.install_signal_handlers()
@@ -68,10 +80,11 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
                 if state is None:
                     continue  # the watchdog holds the robot still until its state arrives
                 pose = (state.x, state.y, state.yaw)
-                cmd = pipeline.step(raw.stamp, raw.payload, pose, now=now, received=raw.received)
+                stamp, received = (now, now) if restamp else (raw.stamp, raw.received)
+                cmd = pipeline.step(stamp, raw.payload, pose, now=now, received=received)
                 link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=now)
                 if rec is not None:
-                    rec.frame(raw.stamp, raw.payload if isinstance(raw.payload, (bytes, bytearray)) else None,
+                    rec.frame(stamp, raw.payload if isinstance(raw.payload, (bytes, bytearray)) else None,
                               pose, cmd, pipeline)
                 if link.stop_reason is not None and link.stop_reason.kind == "estop":
                     raise SafetyStop(f"e-stop: {link.stop_reason}")

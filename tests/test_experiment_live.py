@@ -1,0 +1,69 @@
+"""`go2-safety run`: confirmation, a dry run against the simulated Go2, StopMove at the end."""
+
+from __future__ import annotations
+
+import io
+import threading
+from pathlib import Path
+
+import pytest
+
+from bridge import SimGo2
+from bridge.requests import Api, parse_move
+from go2_safety.config import load_config
+from go2_safety.experiment.dodgeball import loopback_endpoint
+from go2_safety.experiment.live import confirm, run_live
+from go2_safety.recording import RecordingReader
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "data" / "recordings" / "dodgeball_seed0.mcap"
+pytestmark = pytest.mark.network
+
+
+def _dry_run_config(tmp_path, ep):
+    cfg = load_config(ROOT / "configs" / "sim.yaml")
+    return cfg.model_copy(update={
+        "camera": cfg.camera.model_copy(update={"source": "mcap", "uri": str(SHIPPED)}),
+        "bridge": cfg.bridge.model_copy(update={"listen": (), "connect": (ep,)}),
+        "recording": cfg.recording.model_copy(update={"out_dir": str(tmp_path)}),
+    })
+
+
+class _NotATerminal(io.StringIO):
+    def isatty(self):
+        return False
+
+
+def test_no_confirmation_without_a_terminal(tmp_path, capsys):
+    cfg = _dry_run_config(tmp_path, "tcp/127.0.0.1:9")
+    assert confirm(cfg, "mpc-dcbf", assume_yes=False, stream=_NotATerminal("yes\n")) is False
+    out = capsys.readouterr()
+    assert "controller: mpc-dcbf" in out.out and "--yes" in out.err
+
+
+def test_dry_run_streams_moves_then_stop_move_and_records(tmp_path):
+    ep = loopback_endpoint()
+    cfg = _dry_run_config(tmp_path, ep)
+    seen: list[tuple[int, tuple | None]] = []
+    lock = threading.Lock()
+
+    def listener(request, _t):
+        api = request.header.identity.api_id
+        with lock:
+            seen.append((api, parse_move(request) if api == Api.MOVE else None))
+
+    with SimGo2(cfg.bridge, endpoint=ep) as sim:
+        sim.add_listener(listener)
+        sim.start()
+        assert run_live(cfg, assume_yes=True, duration_s=2.0) == 0
+    with lock:
+        apis = [a for a, _ in seen]
+    assert apis.count(Api.MOVE) >= 50          # ~100 Hz streaming for ~2 s
+    assert Api.STOP_MOVE in apis[-3:]          # the run ends with StopMove
+    moving = [m for a, m in seen if a == Api.MOVE and m is not None and abs(m[0]) + abs(m[1]) > 0.05]
+    assert moving, "the planner commanded the robot out of the ball's way at least once"
+    mcaps = list(Path(tmp_path).glob("run_*.mcap"))
+    assert len(mcaps) == 1
+    ch = RecordingReader(mcaps[0]).channels()
+    # 2 s at 60 fps, less the frames before the first robot state arrived
+    assert ch["/camera/image"].count >= 30 and ch["/planner/command"].count == ch["/camera/image"].count
