@@ -56,3 +56,50 @@ def test_malformed_messages_raise_input_error(cut):
     data = encode_perception(_msg())
     with pytest.raises(InputError, match="malformed perception message"):
         decode_perception(data[:cut] if cut >= 0 else data + b"\x00")
+
+
+def test_perception_and_planner_nodes_over_zenoh():
+    """Perception node -> Zenoh -> planner node -> Go2Link -> simulated Go2, on loopback with three sessions."""
+    from pathlib import Path
+
+    from bridge import Go2Link, SimGo2
+    from bridge.transport import open_session, session_config
+    from go2_safety.config import load_config
+    from go2_safety.experiment.dodgeball import loopback_endpoint
+    from go2_safety.experiment.nodes import PerceptionNode, PlannerNode
+    from go2_safety.experiment.replay import replay_config
+    from go2_safety.recording import RecordingReader, pose_to_xyyaw
+
+    root = Path(__file__).resolve().parents[1]
+    rec = root / "data" / "recordings" / "dodgeball_seed0.mcap"
+    reader = RecordingReader(rec)
+    cfg = replay_config(load_config(root / "configs" / "sim.yaml"), reader, "/camera/image")
+    robot_ep, planner_ep = loopback_endpoint(), loopback_endpoint()
+    bcfg = cfg.bridge.model_copy(update={"listen": (), "connect": (robot_ep,)})
+    with SimGo2(bcfg, endpoint=robot_ep) as sim, Go2Link(bcfg, listen=(planner_ep,), connect=(robot_ep,)) as link:
+        sim.start()
+        link.start()
+        camera_session = open_session(session_config(bcfg, listen=(), connect=(planner_ep,)))
+        try:
+            perception = PerceptionNode(cfg, camera_session)
+            planner = PlannerNode(cfg, link.session, link)
+            assert link.wait_state(1, 5.0)
+            pose, commands = (1.75, 2.75, 0.0), []
+            for msg in reader.messages(["/camera/image", "/robot/pose"], end=1.0):
+                if msg.topic == "/robot/pose":
+                    pose = pose_to_xyyaw(msg.message)
+                    continue
+                now = link.clock.now()
+                n = planner.received
+                perception.step(now, bytes(msg.message.data), pose)
+                assert planner.wait_received(n + 1, 5.0), "the planner node did not get the perception message"
+                cmd = planner.step(link.clock.now())
+                if cmd is not None:
+                    commands.append(cmd)
+        finally:
+            camera_session.close()
+    assert len(commands) >= 50 and planner.malformed == 0
+    assert all(c.status in ("solved", "slack") for c in commands[5:]), [c.status for c in commands]
+    # The capture stamp travelled with the message: frame -> command latency is measurable and small.
+    assert all(0.0 <= c.timings_ms.get("planner", 0.0) < 1000.0 for c in commands)
+    assert sim.received > 0
