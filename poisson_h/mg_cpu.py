@@ -77,7 +77,7 @@ class CpuMultigridPCG:
             dt = self.dtype
             self._ws = dict(
                 off=off, hs=hs, ws=ws, red=checkerboard(off, hs, ws, dt), c=np.array([0.25, 4.0, 0.75], dt),
-                x=np.zeros((nb, rows + 2, cols + 2)), b=np.zeros((nb, rows + 2, cols + 2)),
+                x=np.zeros((nb, n0)), b=np.zeros((nb, n0)),
                 r=np.zeros((nb, n0)), p=np.zeros((nb, n0)), ap=np.zeros((nb, n0)), t=np.zeros((nb, n0), dt),
                 **{k: np.zeros((nb, total), dt) for k in ("U", "WR", "WB", "E", "R")},
             )
@@ -115,30 +115,18 @@ class CpuMultigridPCG:
             numba.set_num_threads(self.threads)
         nb, rows, cols = f.shape
         ws_ = self._workspace(nb, rows, cols)
-        x, b, U = ws_["x"], ws_["b"], ws_["U"]
-        n0 = (rows + 2) * (cols + 2)
-        unknown = ~dirichlet
-        U[:, :n0].reshape(nb, rows + 2, cols + 2)[:, 1:-1, 1:-1] = unknown
-        x.fill(0.0)
-        xi = x[:, 1:-1, 1:-1]
-        if x0 is not None:
-            np.copyto(xi, np.asarray(x0, np.float64), where=unknown)
-        if values is not None:
-            np.copyto(xi, np.asarray(values, np.float64), where=dirichlet)
-        bi = b[:, 1:-1, 1:-1]
-        np.multiply(f, -(resolution**2), out=bi)
-        bi[dirichlet] = 0.0
-        scale = np.abs(bi).max(axis=(1, 2))
-        if values is not None:
-            scale = scale + 4.0 * np.abs(np.where(dirichlet, values, 0.0)).max(axis=(1, 2))
-        scale = np.maximum(scale, 1e-300)
-
+        none = np.zeros((1, rows, cols))
+        x0a = none if x0 is None else np.ascontiguousarray(x0, np.float64)
+        va = none if values is None else np.ascontiguousarray(values, np.float64)
+        if (x0 is not None and x0a.shape != f.shape) or (values is not None and va.shape != f.shape):
+            raise InputError(f"x0 and values must have the shape of f {f.shape}, got {x0a.shape}, {va.shape}")
         iters = np.zeros(nb, np.int64)
-        rmax = np.zeros(nb)
+        rmax, scale = np.zeros(nb), np.zeros(nb)
         pcg_batch(
-            x.reshape(nb, n0), b.reshape(nb, n0), U, ws_["WR"], ws_["WB"], ws_["red"], ws_["E"], ws_["R"],
+            np.ascontiguousarray(f), np.ascontiguousarray(dirichlet), x0a, va, x0 is not None, values is not None,
+            resolution**2, ws_["x"], ws_["b"], ws_["U"], ws_["WR"], ws_["WB"], ws_["red"], ws_["E"], ws_["R"],
             ws_["r"], ws_["p"], ws_["ap"], ws_["off"], ws_["hs"], ws_["ws"], self.pre, self.post,
-            self.coarse_sweeps, tol * scale, max_cycles, ws_["t"], ws_["c"], iters, rmax,
+            self.coarse_sweeps, tol, max_cycles, ws_["t"], ws_["c"], iters, rmax, scale,
         )
         rel = rmax / scale
         worst = float(rel.max())
@@ -149,4 +137,4 @@ class CpuMultigridPCG:
                 f"multigrid-CG did not converge: relative residual {worst:.2e} > tol {tol:.1e} after "
                 f"{info.cycles} iterations (raise poisson.max_cycles or use solver: direct)"
             )
-        return xi.copy(), info
+        return ws_["x"].reshape(nb, rows + 2, cols + 2)[:, 1:-1, 1:-1].copy(), info

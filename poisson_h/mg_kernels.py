@@ -175,15 +175,49 @@ def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coars
     return it, rmax
 
 
+@njit(**_OPTS)
+def _load(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U):  # pragma: no cover - compiled
+    """Fill one slice's haloed x (x0 on unknowns, Dirichlet data), b = -r^2 f on unknowns and U.
+
+    Returns the residual scale max |b| (+ 4 max |Dirichlet data|).
+    """
+    rows, cols = f.shape
+    W = cols + 2
+    bmax, vmax = 0.0, 0.0
+    for i in range(rows):
+        o = (i + 1) * W + 1
+        for j in range(cols):
+            if dmask[i, j]:
+                v = vals[i, j] if has_vals else 0.0
+                x[o + j] = v
+                b[o + j] = 0.0
+                U[o + j] = 0.0
+                vmax = max(vmax, abs(v))
+            else:
+                x[o + j] = x0[i, j] if has_x0 else 0.0
+                bv = -res2 * f[i, j]
+                b[o + j] = bv
+                U[o + j] = 1.0
+                bmax = max(bmax, abs(bv))
+    return bmax + 4.0 * vmax
+
+
 @njit(parallel=True, **_OPTS)
-def pcg_batch(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c,
-              iters, rmax):  # pragma: no cover - compiled
-    """Solve every slice k (first axis of all batch arrays) with its own PCG; fills iters[k], rmax[k]."""
+def pcg_batch(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws,
+              pre, post, coarse_sweeps, tol, max_iter, t, c, iters, rmax, scale):  # pragma: no cover - compiled
+    """Solve every slice k (first axis of the batch arrays) with its own PCG.
+
+    ``x0`` / ``vals`` are read only when ``has_x0`` / ``has_vals``. Fills iters[k], rmax[k] and
+    scale[k] (the relative residual is rmax / scale); the solutions are left in ``x`` (haloed).
+    """
+    kx, kv = np.int64(has_x0), np.int64(has_vals)
     for k in prange(x.shape[0]):
+        sc = max(_load(f[k], dmask[k], x0[k * kx], vals[k * kv], has_x0, has_vals, res2, x[k], b[k], U[k]), 1e-300)
         it, rm = _pcg_one(x[k], b[k], U[k], WR[k], WB[k], red, E[k], R[k], r[k], p[k], ap[k], off, hs, ws,
-                          pre, post, coarse_sweeps, tol_abs[k], max_iter, t[k], c)
+                          pre, post, coarse_sweeps, tol * sc, max_iter, t[k], c)
         iters[k] = it
         rmax[k] = rm
+        scale[k] = sc
 
 
 def level_shapes(rows: int, cols: int, coarsest: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
