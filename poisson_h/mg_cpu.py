@@ -79,7 +79,7 @@ class CpuMultigridPCG:
                 off=off, hs=hs, ws=ws, red=checkerboard(off, hs, ws, dt), c=np.array([0.25, 4.0, 0.75], dt),
                 x=np.zeros((nb, n0)), b=np.zeros((nb, n0)),
                 r=np.zeros((nb, n0)), p=np.zeros((nb, n0)), ap=np.zeros((nb, n0)), t=np.zeros((nb, n0), dt),
-                **{k: np.zeros((nb, total), dt) for k in ("U", "WR", "WB", "E", "R")},
+                **{k: np.zeros((nb, total), dt) for k in ("U", "WR", "WB", "E", "F", "R")},
             )
             self._ws_key = (nb, rows, cols)
         return self._ws
@@ -124,7 +124,7 @@ class CpuMultigridPCG:
         rmax, scale = np.zeros(nb), np.zeros(nb)
         pcg_batch(
             np.ascontiguousarray(f), np.ascontiguousarray(dirichlet), x0a, va, x0 is not None, values is not None,
-            resolution**2, ws_["x"], ws_["b"], ws_["U"], ws_["WR"], ws_["WB"], ws_["red"], ws_["E"], ws_["R"],
+            resolution**2, ws_["x"], ws_["b"], ws_["U"], ws_["WR"], ws_["WB"], ws_["red"], ws_["E"], ws_["F"], ws_["R"],
             ws_["r"], ws_["p"], ws_["ap"], ws_["off"], ws_["hs"], ws_["ws"], self.pre, self.post,
             self.coarse_sweeps, tol, max_cycles, ws_["t"], ws_["c"], iters, rmax, scale,
         )

@@ -26,28 +26,24 @@ _OPTS = dict(cache=True, fastmath=True, nogil=True)
 
 
 @njit(**_OPTS)
-def _half_sweep(E, R, Wc, off, H, W, t, c):  # pragma: no cover - compiled
-    """Update the cells of one colour (mask Wc) from their neighbours (all of the other colour)."""
+def _half_sweep(E, F, R, Wc, off, H, W, c):  # pragma: no cover - compiled
+    """F = E with the cells of one colour (mask Wc) updated from their neighbours (all of the other colour)."""
     q = c[0]
     n = (H - 2) * W  # interior rows, halo columns included (their mask is 0)
     lo = off + W
     ec, eu, ed, el, er = E[lo : lo + n], E[lo - W : lo - W + n], E[lo + W : lo + W + n], E[lo - 1 : lo - 1 + n], E[lo + 1 : lo + 1 + n]
-    rr, wc, tt = R[lo : lo + n], Wc[lo : lo + n], t[:n]
+    rr, wc, fc = R[lo : lo + n], Wc[lo : lo + n], F[lo : lo + n]
     for m in range(n):
-        tt[m] = q * (rr[m] + eu[m] + ed[m] + el[m] + er[m])
-    for m in range(n):
-        ec[m] += wc[m] * (tt[m] - ec[m])
+        fc[m] = ec[m] + wc[m] * (q * (rr[m] + eu[m] + ed[m] + el[m] + er[m]) - ec[m])
 
 
 @njit(**_OPTS)
-def _smooth(E, R, WR, WB, off, H, W, sweeps, forward, t, c):  # pragma: no cover - compiled
+def _smooth(E, F, R, WR, WB, off, H, W, sweeps, forward, c):  # pragma: no cover - compiled
+    """Red-black (forward) or black-red sweeps; ping-pong through F, so the result ends in E."""
+    first, second = (WR, WB) if forward else (WB, WR)
     for _ in range(sweeps):
-        if forward:
-            _half_sweep(E, R, WR, off, H, W, t, c)
-            _half_sweep(E, R, WB, off, H, W, t, c)
-        else:
-            _half_sweep(E, R, WB, off, H, W, t, c)
-            _half_sweep(E, R, WR, off, H, W, t, c)
+        _half_sweep(E, F, R, first, off, H, W, c)
+        _half_sweep(F, E, R, second, off, H, W, c)
 
 
 @njit(**_OPTS)
@@ -93,21 +89,21 @@ def _prolong_add(E, U, off, H, W, offc, Hc, Wc, c):  # pragma: no cover - compil
 
 
 @njit(**_OPTS)
-def _vcycle(E, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c):  # pragma: no cover - compiled
+def _vcycle(E, F, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c):  # pragma: no cover - compiled
     nl = len(off)
     for lv in range(nl):
         E[off[lv] : off[lv] + (hs[lv] + 2) * (ws[lv] + 2)] = 0.0
     for lv in range(nl - 1):
         H, W = hs[lv] + 2, ws[lv] + 2
-        _smooth(E, R, WR, WB, off[lv], H, W, pre, True, t, c)
+        _smooth(E, F, R, WR, WB, off[lv], H, W, pre, True, c)
         _residual_restrict(E, R, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, t, c)
     H, W = hs[nl - 1] + 2, ws[nl - 1] + 2
-    _smooth(E, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, True, t, c)
-    _smooth(E, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, t, c)
+    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, True, c)
+    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, c)
     for lv in range(nl - 2, -1, -1):
         H, W = hs[lv] + 2, ws[lv] + 2
         _prolong_add(E, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, c)
-        _smooth(E, R, WR, WB, off[lv], H, W, post, False, t, c)
+        _smooth(E, F, R, WR, WB, off[lv], H, W, post, False, c)
 
 
 @njit(**_OPTS)
@@ -129,7 +125,7 @@ def _setup_masks(U, WR, WB, red, off, hs, ws):  # pragma: no cover - compiled
 
 
 @njit(**_OPTS)
-def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c):  # pragma: no cover
+def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c):  # pragma: no cover
     """PCG on one slice; x (haloed level-0 layout) holds x0 and the Dirichlet values. Returns (iters, max|r|)."""
     _setup_masks(U, WR, WB, red, off, hs, ws)
     W = ws[0] + 2
@@ -150,7 +146,7 @@ def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coars
     it = 0
     rz = 0.0
     while rmax > tol_abs and it < max_iter:
-        _vcycle(E, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c)
+        _vcycle(E, F, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c)
         rz_new = 0.0
         for m in range(n):
             rz_new += rc[m] * Ec[m]
@@ -203,7 +199,7 @@ def _load(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U):  # pragma: no co
 
 
 @njit(parallel=True, **_OPTS)
-def pcg_batch(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws,
+def pcg_batch(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws,
               pre, post, coarse_sweeps, tol, max_iter, t, c, iters, rmax, scale):  # pragma: no cover - compiled
     """Solve every slice k (first axis of the batch arrays) with its own PCG.
 
@@ -213,7 +209,7 @@ def pcg_batch(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U, WR, WB, red, 
     kx, kv = np.int64(has_x0), np.int64(has_vals)
     for k in prange(x.shape[0]):
         sc = max(_load(f[k], dmask[k], x0[k * kx], vals[k * kv], has_x0, has_vals, res2, x[k], b[k], U[k]), 1e-300)
-        it, rm = _pcg_one(x[k], b[k], U[k], WR[k], WB[k], red, E[k], R[k], r[k], p[k], ap[k], off, hs, ws,
+        it, rm = _pcg_one(x[k], b[k], U[k], WR[k], WB[k], red, E[k], F[k], R[k], r[k], p[k], ap[k], off, hs, ws,
                           pre, post, coarse_sweeps, tol * sc, max_iter, t[k], c)
         iters[k] = it
         rmax[k] = rm
