@@ -38,11 +38,23 @@ def _half_sweep(E, F, R, Wc, off, H, W, c):  # pragma: no cover - compiled
 
 
 @njit(**_OPTS)
-def _smooth(E, F, R, WR, WB, off, H, W, sweeps, forward, c):  # pragma: no cover - compiled
-    """Red-black (forward) or black-red sweeps; ping-pong through F, so the result ends in E."""
+def _smooth(E, F, R, WR, WB, off, H, W, sweeps, forward, from_zero, c):  # pragma: no cover - compiled
+    """Red-black (forward) or black-red sweeps; ping-pong through F, so the result ends in E.
+
+    ``from_zero``: E starts at 0 (its old content is ignored), so the first half-sweep is
+    just ``F = mask * R / 4``.
+    """
     first, second = (WR, WB) if forward else (WB, WR)
-    for _ in range(sweeps):
-        _half_sweep(E, F, R, first, off, H, W, c)
+    lo, hi = off + W, off + (H - 1) * W
+    if from_zero and sweeps == 0:
+        E[lo:hi] = 0.0
+    for s in range(sweeps):
+        if from_zero and s == 0:
+            q = c[0]
+            for k in range(lo, hi):
+                F[k] = q * first[k] * R[k]
+        else:
+            _half_sweep(E, F, R, first, off, H, W, c)
         _half_sweep(F, E, R, second, off, H, W, c)
 
 
@@ -91,19 +103,17 @@ def _prolong_add(E, U, off, H, W, offc, Hc, Wc, c):  # pragma: no cover - compil
 @njit(**_OPTS)
 def _vcycle(E, F, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c):  # pragma: no cover - compiled
     nl = len(off)
-    for lv in range(nl):
-        E[off[lv] : off[lv] + (hs[lv] + 2) * (ws[lv] + 2)] = 0.0
     for lv in range(nl - 1):
         H, W = hs[lv] + 2, ws[lv] + 2
-        _smooth(E, F, R, WR, WB, off[lv], H, W, pre, True, c)
+        _smooth(E, F, R, WR, WB, off[lv], H, W, pre, True, True, c)
         _residual_restrict(E, R, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, t, c)
     H, W = hs[nl - 1] + 2, ws[nl - 1] + 2
-    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, True, c)
-    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, c)
+    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, True, True, c)
+    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, False, c)
     for lv in range(nl - 2, -1, -1):
         H, W = hs[lv] + 2, ws[lv] + 2
         _prolong_add(E, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, c)
-        _smooth(E, F, R, WR, WB, off[lv], H, W, post, False, c)
+        _smooth(E, F, R, WR, WB, off[lv], H, W, post, False, False, c)
 
 
 @njit(**_OPTS)
