@@ -81,23 +81,33 @@ def _residual_restrict(E, R, U, off, H, W, offc, Hc, Wc, t, c):  # pragma: no co
 
 
 @njit(**_OPTS)
-def _prolong_add(E, U, off, H, W, offc, Hc, Wc, c):  # pragma: no cover - compiled
-    """E += U * bilinear(E_coarse) (cell-centred weights 9/16, 3/16, 3/16, 1/16)."""
+def _interp_row(e, u, tc, q, tq):  # pragma: no cover - compiled
+    """e[2J-1], e[2J] += u * (3/4 tc[J] + 1/4 tc[J -+ 1]): one fine row from its interpolated coarse row."""
+    for jc in range(1, len(tc) - 1):
+        j = 2 * jc - 1
+        e[j] += u[j] * (tq * tc[jc] + q * tc[jc - 1])
+        e[j + 1] += u[j + 1] * (tq * tc[jc] + q * tc[jc + 1])
+
+
+@njit(**_OPTS)
+def _prolong_add(E, U, off, H, W, offc, Hc, Wc, t, c):  # pragma: no cover - compiled
+    """E += U * bilinear(E_coarse) (cell-centred weights 9/16, 3/16, 3/16, 1/16).
+
+    Interpolated first along columns into scratch rows, then along rows: few pointers per
+    loop, so LLVM's runtime alias checks stay within its limit (one fused loop over the
+    coarse and fine rows of the same buffer ran 2x slower).
+    """
     q, tq = c[0], c[2]
+    tu, td = t[:Wc], t[Wc : 2 * Wc]
     for ic in range(1, Hc - 1):
         a = offc + ic * Wc
         cc, cu, cd = E[a : a + Wc], E[a - Wc : a], E[a + Wc : a + 2 * Wc]
+        for jc in range(Wc):
+            tu[jc] = tq * cc[jc] + q * cu[jc]
+            td[jc] = tq * cc[jc] + q * cd[jc]
         f0 = off + (2 * ic - 1) * W
-        eu, ed, uu, ud = E[f0 : f0 + W], E[f0 + W : f0 + 2 * W], U[f0 : f0 + W], U[f0 + W : f0 + 2 * W]
-        for jc in range(1, Wc - 1):
-            # coarse columns jc-1, jc, jc+1 interpolated to the upper (u) and lower (d) child rows
-            ul, um, ur = tq * cc[jc - 1] + q * cu[jc - 1], tq * cc[jc] + q * cu[jc], tq * cc[jc + 1] + q * cu[jc + 1]
-            dl, dm, dr = tq * cc[jc - 1] + q * cd[jc - 1], tq * cc[jc] + q * cd[jc], tq * cc[jc + 1] + q * cd[jc + 1]
-            j = 2 * jc - 1
-            eu[j] += uu[j] * (tq * um + q * ul)
-            eu[j + 1] += uu[j + 1] * (tq * um + q * ur)
-            ed[j] += ud[j] * (tq * dm + q * dl)
-            ed[j + 1] += ud[j + 1] * (tq * dm + q * dr)
+        _interp_row(E[f0 : f0 + W], U[f0 : f0 + W], tu, q, tq)
+        _interp_row(E[f0 + W : f0 + 2 * W], U[f0 + W : f0 + 2 * W], td, q, tq)
 
 
 @njit(**_OPTS)
@@ -112,7 +122,7 @@ def _vcycle(E, F, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c):  #
     _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, False, c)
     for lv in range(nl - 2, -1, -1):
         H, W = hs[lv] + 2, ws[lv] + 2
-        _prolong_add(E, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, c)
+        _prolong_add(E, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, t, c)
         _smooth(E, F, R, WR, WB, off[lv], H, W, post, False, False, c)
 
 
