@@ -157,11 +157,13 @@ def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, co
     bc, rc, apc, Rc, Ec = b[lo : lo + n], r[lo : lo + n], ap[lo : lo + n], R[lo : lo + n], E[lo : lo + n]
     R[: (hs[0] + 2) * W] = 0.0
     rmax = 0.0
+    # (loops are split so that each touches few arrays: LLVM vectorises a loop only when its
+    # runtime alias checks stay under a limit, about 8 pairs of written / read arrays)
     for m in range(n):
-        v = u[m] * (bc[m] - 4.0 * xc[m] + xu[m] + xd[m] + xl[m] + xr[m])
-        rc[m] = v
-        Rc[m] = v
-        rmax = max(rmax, abs(v))
+        rc[m] = u[m] * (bc[m] - 4.0 * xc[m] + xu[m] + xd[m] + xl[m] + xr[m])
+    for m in range(n):
+        Rc[m] = rc[m]
+        rmax = max(rmax, abs(rc[m]))
     p[:] = 0.0
     it = 0
     rz = 0.0
@@ -183,6 +185,7 @@ def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, co
         rmax = 0.0
         for m in range(n):
             xc[m] += alpha * pc[m]
+        for m in range(n):
             v = rc[m] - alpha * apc[m]
             rc[m] = v
             Rc[m] = v
