@@ -26,28 +26,36 @@ _OPTS = dict(cache=True, fastmath=True, nogil=True)
 
 
 @njit(**_OPTS)
-def _half_sweep(E, R, Wc, off, H, W, t, c):  # pragma: no cover - compiled
-    """Update the cells of one colour (mask Wc) from their neighbours (all of the other colour)."""
+def _half_sweep(E, F, R, Wc, off, H, W, c):  # pragma: no cover - compiled
+    """F = E with the cells of one colour (mask Wc) updated from their neighbours (all of the other colour)."""
     q = c[0]
     n = (H - 2) * W  # interior rows, halo columns included (their mask is 0)
     lo = off + W
     ec, eu, ed, el, er = E[lo : lo + n], E[lo - W : lo - W + n], E[lo + W : lo + W + n], E[lo - 1 : lo - 1 + n], E[lo + 1 : lo + 1 + n]
-    rr, wc, tt = R[lo : lo + n], Wc[lo : lo + n], t[:n]
+    rr, wc, fc = R[lo : lo + n], Wc[lo : lo + n], F[lo : lo + n]
     for m in range(n):
-        tt[m] = q * (rr[m] + eu[m] + ed[m] + el[m] + er[m])
-    for m in range(n):
-        ec[m] += wc[m] * (tt[m] - ec[m])
+        fc[m] = ec[m] + wc[m] * (q * (rr[m] + eu[m] + ed[m] + el[m] + er[m]) - ec[m])
 
 
 @njit(**_OPTS)
-def _smooth(E, R, WR, WB, off, H, W, sweeps, forward, t, c):  # pragma: no cover - compiled
-    for _ in range(sweeps):
-        if forward:
-            _half_sweep(E, R, WR, off, H, W, t, c)
-            _half_sweep(E, R, WB, off, H, W, t, c)
+def _smooth(E, F, R, WR, WB, off, H, W, sweeps, forward, from_zero, c):  # pragma: no cover - compiled
+    """Red-black (forward) or black-red sweeps; ping-pong through F, so the result ends in E.
+
+    ``from_zero``: E starts at 0 (its old content is ignored), so the first half-sweep is
+    just ``F = mask * R / 4``.
+    """
+    first, second = (WR, WB) if forward else (WB, WR)
+    lo, hi = off + W, off + (H - 1) * W
+    if from_zero and sweeps == 0:
+        E[lo:hi] = 0.0
+    for s in range(sweeps):
+        if from_zero and s == 0:
+            q = c[0]
+            for k in range(lo, hi):
+                F[k] = q * first[k] * R[k]
         else:
-            _half_sweep(E, R, WB, off, H, W, t, c)
-            _half_sweep(E, R, WR, off, H, W, t, c)
+            _half_sweep(E, F, R, first, off, H, W, c)
+        _half_sweep(F, E, R, second, off, H, W, c)
 
 
 @njit(**_OPTS)
@@ -73,41 +81,49 @@ def _residual_restrict(E, R, U, off, H, W, offc, Hc, Wc, t, c):  # pragma: no co
 
 
 @njit(**_OPTS)
-def _prolong_add(E, U, off, H, W, offc, Hc, Wc, c):  # pragma: no cover - compiled
-    """E += U * bilinear(E_coarse) (cell-centred weights 9/16, 3/16, 3/16, 1/16)."""
-    q, tq = c[0], c[2]
-    for ic in range(1, Hc - 1):
-        a = offc + ic * Wc
-        cc, cu, cd = E[a : a + Wc], E[a - Wc : a], E[a + Wc : a + 2 * Wc]
-        f0 = off + (2 * ic - 1) * W
-        eu, ed, uu, ud = E[f0 : f0 + W], E[f0 + W : f0 + 2 * W], U[f0 : f0 + W], U[f0 + W : f0 + 2 * W]
-        for jc in range(1, Wc - 1):
-            # coarse columns jc-1, jc, jc+1 interpolated to the upper (u) and lower (d) child rows
-            ul, um, ur = tq * cc[jc - 1] + q * cu[jc - 1], tq * cc[jc] + q * cu[jc], tq * cc[jc + 1] + q * cu[jc + 1]
-            dl, dm, dr = tq * cc[jc - 1] + q * cd[jc - 1], tq * cc[jc] + q * cd[jc], tq * cc[jc + 1] + q * cd[jc + 1]
-            j = 2 * jc - 1
-            eu[j] += uu[j] * (tq * um + q * ul)
-            eu[j + 1] += uu[j + 1] * (tq * um + q * ur)
-            ed[j] += ud[j] * (tq * dm + q * dl)
-            ed[j + 1] += ud[j + 1] * (tq * dm + q * dr)
+def _interp_row(e, u, tc, q, tq):  # pragma: no cover - compiled
+    """e[2J-1], e[2J] += u * (3/4 tc[J] + 1/4 tc[J -+ 1]): one fine row from its interpolated coarse row."""
+    for jc in range(1, len(tc) - 1):
+        j = 2 * jc - 1
+        e[j] += u[j] * (tq * tc[jc] + q * tc[jc - 1])
+        e[j + 1] += u[j + 1] * (tq * tc[jc] + q * tc[jc + 1])
 
 
 @njit(**_OPTS)
-def _vcycle(E, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c):  # pragma: no cover - compiled
+def _prolong_add(E, U, off, H, W, offc, Hc, Wc, t, c):  # pragma: no cover - compiled
+    """E += U * bilinear(E_coarse) (cell-centred weights 9/16, 3/16, 3/16, 1/16).
+
+    Interpolated first along columns into scratch rows, then along rows: few pointers per
+    loop, so LLVM's runtime alias checks stay within its limit (one fused loop over the
+    coarse and fine rows of the same buffer ran 2x slower).
+    """
+    q, tq = c[0], c[2]
+    tu, td = t[:Wc], t[Wc : 2 * Wc]
+    for ic in range(1, Hc - 1):
+        a = offc + ic * Wc
+        cc, cu, cd = E[a : a + Wc], E[a - Wc : a], E[a + Wc : a + 2 * Wc]
+        for jc in range(Wc):
+            tu[jc] = tq * cc[jc] + q * cu[jc]
+            td[jc] = tq * cc[jc] + q * cd[jc]
+        f0 = off + (2 * ic - 1) * W
+        _interp_row(E[f0 : f0 + W], U[f0 : f0 + W], tu, q, tq)
+        _interp_row(E[f0 + W : f0 + 2 * W], U[f0 + W : f0 + 2 * W], td, q, tq)
+
+
+@njit(**_OPTS)
+def _vcycle(E, F, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c):  # pragma: no cover - compiled
     nl = len(off)
-    for lv in range(nl):
-        E[off[lv] : off[lv] + (hs[lv] + 2) * (ws[lv] + 2)] = 0.0
     for lv in range(nl - 1):
         H, W = hs[lv] + 2, ws[lv] + 2
-        _smooth(E, R, WR, WB, off[lv], H, W, pre, True, t, c)
+        _smooth(E, F, R, WR, WB, off[lv], H, W, pre, True, True, c)
         _residual_restrict(E, R, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, t, c)
     H, W = hs[nl - 1] + 2, ws[nl - 1] + 2
-    _smooth(E, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, True, t, c)
-    _smooth(E, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, t, c)
+    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, True, True, c)
+    _smooth(E, F, R, WR, WB, off[nl - 1], H, W, coarse_sweeps, False, False, c)
     for lv in range(nl - 2, -1, -1):
         H, W = hs[lv] + 2, ws[lv] + 2
-        _prolong_add(E, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, c)
-        _smooth(E, R, WR, WB, off[lv], H, W, post, False, t, c)
+        _prolong_add(E, U, off[lv], H, W, off[lv + 1], hs[lv + 1] + 2, ws[lv + 1] + 2, t, c)
+        _smooth(E, F, R, WR, WB, off[lv], H, W, post, False, False, c)
 
 
 @njit(**_OPTS)
@@ -129,7 +145,7 @@ def _setup_masks(U, WR, WB, red, off, hs, ws):  # pragma: no cover - compiled
 
 
 @njit(**_OPTS)
-def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c):  # pragma: no cover
+def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c):  # pragma: no cover
     """PCG on one slice; x (haloed level-0 layout) holds x0 and the Dirichlet values. Returns (iters, max|r|)."""
     _setup_masks(U, WR, WB, red, off, hs, ws)
     W = ws[0] + 2
@@ -141,16 +157,18 @@ def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coars
     bc, rc, apc, Rc, Ec = b[lo : lo + n], r[lo : lo + n], ap[lo : lo + n], R[lo : lo + n], E[lo : lo + n]
     R[: (hs[0] + 2) * W] = 0.0
     rmax = 0.0
+    # (loops are split so that each touches few arrays: LLVM vectorises a loop only when its
+    # runtime alias checks stay under a limit, about 8 pairs of written / read arrays)
     for m in range(n):
-        v = u[m] * (bc[m] - 4.0 * xc[m] + xu[m] + xd[m] + xl[m] + xr[m])
-        rc[m] = v
-        Rc[m] = v
-        rmax = max(rmax, abs(v))
+        rc[m] = u[m] * (bc[m] - 4.0 * xc[m] + xu[m] + xd[m] + xl[m] + xr[m])
+    for m in range(n):
+        Rc[m] = rc[m]
+        rmax = max(rmax, abs(rc[m]))
     p[:] = 0.0
     it = 0
     rz = 0.0
     while rmax > tol_abs and it < max_iter:
-        _vcycle(E, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c)
+        _vcycle(E, F, R, U, WR, WB, off, hs, ws, pre, post, coarse_sweeps, t, c)
         rz_new = 0.0
         for m in range(n):
             rz_new += rc[m] * Ec[m]
@@ -167,6 +185,7 @@ def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coars
         rmax = 0.0
         for m in range(n):
             xc[m] += alpha * pc[m]
+        for m in range(n):
             v = rc[m] - alpha * apc[m]
             rc[m] = v
             Rc[m] = v
@@ -175,15 +194,49 @@ def _pcg_one(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coars
     return it, rmax
 
 
+@njit(**_OPTS)
+def _load(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U):  # pragma: no cover - compiled
+    """Fill one slice's haloed x (x0 on unknowns, Dirichlet data), b = -r^2 f on unknowns and U.
+
+    Returns the residual scale max |b| (+ 4 max |Dirichlet data|).
+    """
+    rows, cols = f.shape
+    W = cols + 2
+    bmax, vmax = 0.0, 0.0
+    for i in range(rows):
+        o = (i + 1) * W + 1
+        for j in range(cols):
+            if dmask[i, j]:
+                v = vals[i, j] if has_vals else 0.0
+                x[o + j] = v
+                b[o + j] = 0.0
+                U[o + j] = 0.0
+                vmax = max(vmax, abs(v))
+            else:
+                x[o + j] = x0[i, j] if has_x0 else 0.0
+                bv = -res2 * f[i, j]
+                b[o + j] = bv
+                U[o + j] = 1.0
+                bmax = max(bmax, abs(bv))
+    return bmax + 4.0 * vmax
+
+
 @njit(parallel=True, **_OPTS)
-def pcg_batch(x, b, U, WR, WB, red, E, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c,
-              iters, rmax):  # pragma: no cover - compiled
-    """Solve every slice k (first axis of all batch arrays) with its own PCG; fills iters[k], rmax[k]."""
+def pcg_batch(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws,
+              pre, post, coarse_sweeps, tol, max_iter, t, c, iters, rmax, scale):  # pragma: no cover - compiled
+    """Solve every slice k (first axis of the batch arrays) with its own PCG.
+
+    ``x0`` / ``vals`` are read only when ``has_x0`` / ``has_vals``. Fills iters[k], rmax[k] and
+    scale[k] (the relative residual is rmax / scale); the solutions are left in ``x`` (haloed).
+    """
+    kx, kv = np.int64(has_x0), np.int64(has_vals)
     for k in prange(x.shape[0]):
-        it, rm = _pcg_one(x[k], b[k], U[k], WR[k], WB[k], red, E[k], R[k], r[k], p[k], ap[k], off, hs, ws,
-                          pre, post, coarse_sweeps, tol_abs[k], max_iter, t[k], c)
+        sc = max(_load(f[k], dmask[k], x0[k * kx], vals[k * kv], has_x0, has_vals, res2, x[k], b[k], U[k]), 1e-300)
+        it, rm = _pcg_one(x[k], b[k], U[k], WR[k], WB[k], red, E[k], F[k], R[k], r[k], p[k], ap[k], off, hs, ws,
+                          pre, post, coarse_sweeps, tol * sc, max_iter, t[k], c)
         iters[k] = it
         rmax[k] = rm
+        scale[k] = sc
 
 
 def level_shapes(rows: int, cols: int, coarsest: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
