@@ -56,8 +56,12 @@ def contour_length(mask: NDArray[np.bool_], resolution: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _paint_ratios(labels, n, length, resolution):  # pragma: no cover - compiled
-    """Per-cell length / (area * resolution) of the cell's component (label 0 = background -> 0)."""
+def _paint_ratios(labels, n, length, resolution, out, sign, block):  # pragma: no cover - compiled
+    """out += sign * length / (area * resolution) of each cell's component (label 0 = background).
+
+    labels (B * block, cols) holds B grids (out (B, rows, cols)) one below the other, each
+    followed by block - rows empty separator rows, which are skipped.
+    """
     flat = labels.ravel()
     counts = np.zeros((4, n), np.int64)  # 4 interleaved counters: no store-to-load chain on runs of one label
     m = len(flat) // 4 * 4
@@ -73,23 +77,27 @@ def _paint_ratios(labels, n, length, resolution):  # pragma: no cover - compiled
         area = counts[0, i] + counts[1, i] + counts[2, i] + counts[3, i]
         ratio[i] = length[i] / max(area, 1) / resolution
     ratio[0] = 0.0
-    out = np.empty(labels.shape, np.float64)
+    ratio *= sign
+    rows = out.shape[1]
     for i in range(labels.shape[0]):
-        for j in range(labels.shape[1]):
-            out[i, j] = ratio[labels[i, j]]
-    return out
+        k, r = i // block, i % block
+        if r < rows:
+            lab, o = labels[i], out[k, r]
+            for j in range(labels.shape[1]):
+                o[j] += ratio[lab[j]]
 
 
-def _component_ratios(mask: NDArray[np.bool_], resolution: float) -> NDArray[np.float64]:
-    """(contour length / area) of each 8-connected component of ``mask``, painted per cell [1/m].
+def _add_component_ratios(mask: NDArray[np.bool_], resolution: float, out: NDArray[np.float64], sign: float) -> None:
+    """out += sign * (contour length / area) of each 8-connected component of ``mask`` [1/m].
 
-    One contour pass over the whole mask; each contour is credited to the component its
-    first point belongs to (contour points are pixels of the mask). Areas are counted and
-    painted by a compiled loop (``connectedComponentsWithStats`` plus numpy painting took
-    4x longer: 0.33 ms -> 0.08 ms per call on the 120 x 120 bench grid).
+    ``mask`` is (B * block, cols): the B grids of ``out`` (B, rows, cols), each followed by
+    ``block - rows`` empty rows. One contour pass over the whole mask; each contour is
+    credited to the component its first point belongs to (contour points are pixels of the
+    mask). Areas are counted and painted by a compiled loop (``connectedComponentsWithStats``
+    plus numpy painting took 4x longer: 0.33 ms -> 0.08 ms per call on a 120 x 120 grid).
     """
     if not mask.any():
-        return np.zeros(mask.shape, np.float64)
+        return
     m8 = mask.view(np.uint8)
     n, labels = cv2.connectedComponents(m8, connectivity=8, ltype=cv2.CV_32S)
     contours, _ = cv2.findContours(m8, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
@@ -97,7 +105,7 @@ def _component_ratios(mask: NDArray[np.bool_], resolution: float) -> NDArray[np.
     for c in contours:
         x, y = c[0, 0]
         length[labels[y, x]] += cv2.arcLength(cv2.approxPolyDP(c, CONTOUR_TOLERANCE, True), True)
-    return _paint_ratios(labels, n, length, float(resolution))
+    _paint_ratios(labels, n, length, float(resolution), out, float(sign), mask.shape[0] // out.shape[0])
 
 
 def check_grid_for_poisson(occupancy: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -120,11 +128,28 @@ def check_grid_for_poisson(occupancy: NDArray[np.bool_]) -> NDArray[np.bool_]:
 
 def average_flux_forcing(occupancy: NDArray[np.bool_], resolution: float, dh0: float = 1.0) -> NDArray[np.float64]:
     """f (rows, cols) [1/m]: -dh0*L/A per free component, +dh0*L/A per obstacle component."""
+    return average_flux_forcing_batch(occupancy[None], resolution, dh0)[0]
+
+
+def average_flux_forcing_batch(occupancy: NDArray[np.bool_], resolution: float, dh0: float = 1.0) -> NDArray[np.float64]:
+    """:func:`average_flux_forcing` of every grid of a stack (B, rows, cols), in one pass.
+
+    The grids are stacked into one tall image with an empty row after each (so no
+    8-connected component or contour crosses from one grid to the next, and each grid's
+    top and bottom rows border empty cells, as the image edge does for a single grid):
+    the same components, contours and f as grid by grid, with one OpenCV call per mask
+    instead of one per grid (11 bench slices: about 2.5 ms -> 1 ms).
+    """
     if not dh0 > 0:
         raise InputError(f"dh0 must be > 0 (mean boundary slope, m/m), got {dh0}")
-    free = _component_ratios(~occupancy, resolution)
-    occ = _component_ratios(occupancy, resolution)
-    return dh0 * (occ - free)
+    nb, rows, cols = occupancy.shape
+    tall = np.zeros((nb, rows + 1, cols), bool)
+    out = np.zeros((nb, rows, cols))
+    tall[:, :rows] = occupancy
+    _add_component_ratios(tall.reshape(-1, cols), resolution, out, dh0)
+    tall[:, :rows] = ~occupancy
+    _add_component_ratios(tall.reshape(-1, cols), resolution, out, -dh0)
+    return out
 
 
 def boundary_normals(occupancy: NDArray[np.bool_]) -> NDArray[np.float64]:

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from go2_safety.config.poisson import PoissonConfig
 from go2_safety.errors import InputError
 from poisson_h.direct import solve_direct
-from poisson_h.forcing import average_flux_forcing, check_grid_for_poisson, guidance_forcing
+from poisson_h.forcing import average_flux_forcing_batch, check_grid_for_poisson, guidance_forcing
 from poisson_h.mg_cpu import CpuMultigridPCG
 from poisson_h.solve_info import SolveInfo
 
@@ -49,14 +49,13 @@ class PoissonSolver:
 
     def problem(self, buffered: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """(f, dirichlet), both (B, rows, cols), for buffered grids (B, rows, cols) (True = occupied)."""
-        fs, ds = [], []
-        for occ in buffered:
-            ds.append(check_grid_for_poisson(occ))
-            if self.config.forcing == "guidance":
-                fs.append(guidance_forcing(occ, self.resolution, self._laplace, self.config.dh0, self.config.guidance_floor))
-            else:
-                fs.append(average_flux_forcing(occ, self.resolution, self.config.dh0))
-        return np.stack(fs), np.stack(ds)
+        ds = np.stack([check_grid_for_poisson(occ) for occ in buffered])
+        if self.config.forcing == "guidance":
+            fs = np.stack([guidance_forcing(occ, self.resolution, self._laplace, self.config.dh0, self.config.guidance_floor)
+                           for occ in buffered])
+        else:
+            fs = average_flux_forcing_batch(np.asarray(buffered, bool), self.resolution, self.config.dh0)
+        return fs, ds
 
     def solve(
         self,

@@ -7,6 +7,7 @@ import pytest
 
 from go2_safety.errors import InputError
 from poisson_h import CpuMultigridPCG, average_flux_forcing, dirichlet_mask, solve_direct
+from poisson_h.forcing import average_flux_forcing_batch
 from poisson_h.mg_kernels import level_shapes
 
 
@@ -49,3 +50,19 @@ def test_level_shapes_round_up():
 def test_bad_dtype():
     with pytest.raises(InputError, match="float32 or float64"):
         CpuMultigridPCG(dtype=np.int32)
+
+
+def test_batched_forcing_equals_grid_by_grid():
+    """One stacked OpenCV pass gives exactly the per-grid average-flux forcing (incl. grids
+    whose obstacles touch the top / bottom rows, where a stacked image could leak)."""
+    rng = np.random.default_rng(3)
+    grids = []
+    for seed in range(5):
+        f, d, _ = random_problem((41, 30), seed)
+        grids.append(d & ~dirichlet_mask(np.zeros((41, 30), bool)) | (rng.random((41, 30)) < 0.02))
+    grids[0][0, 5:9] = grids[0][-1, 5:9] = True  # occupied cells on the top and bottom rows
+    grids[1][-1, :] = True
+    stack = np.stack(grids)
+    batch = average_flux_forcing_batch(stack, 0.03, 1.3)
+    for k, occ in enumerate(grids):
+        np.testing.assert_array_equal(batch[k], average_flux_forcing(occ, 0.03, 1.3))
