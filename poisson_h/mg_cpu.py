@@ -20,8 +20,9 @@ reduce the error by about 0.4 per cycle (the coarse grids cannot correct next to
 boundary rings); as a CG preconditioner by about 0.15 per iteration (6 iterations to the
 default tolerance). Extra "boundary smoothing" sweeps near the Dirichlet cells cut the
 iterations from 6 to 4 but cost as much CPU time as they saved, so they were left out.
-The previous version (one numba call per kernel, strided colour loops, float64) took
-19 ms CPU for the warm 11-slice solve; this one about 3 ms (see ``poisson_h.mg_kernels``).
+The previous version (one numba call per kernel, strided colour loops, float64, fresh
+arrays per call) took 17-19 ms CPU for the warm 11-slice solve; this one 6.4-6.9 ms (see
+``poisson_h.mg_kernels`` for what each change gave).
 
 Stopping rule per slice: ``max |r| <= tol * max |rhs|`` (max-norm relative residual).
 """

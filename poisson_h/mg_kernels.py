@@ -8,13 +8,27 @@ preconditioner dtype (float32 by default); the CG vectors (``x``, ``r``, ``p``, 
 float64 on level 0's layout. ``c`` = (0.25, 4, 0.75) in the preconditioner dtype, so that
 no float64 literal promotes the float32 loops.
 
-Why this layout (measured on the bench scene, 11 slices of 120 x 120, shared 2-core
-Xeon with AVX-512): a colour half-sweep computes the Jacobi value of *every* cell of a row
-into a scratch row (its neighbours are all of the other colour, so none changes during the
-half-sweep) and then blends it in through the colour mask. Twice the arithmetic, but both
-loops are contiguous and vectorise, where the strided ``j += 2`` loop did not; with float32
-and the whole solve in one compiled call (no Python between kernels) the 11-slice warm solve
-went from 19 ms to about 3 ms CPU time.
+Why this layout (measured on the bench scene, 11 slices of 120 x 120, process CPU time on
+the shared 2-core Xeon, AVX-512; wall time is noisier under the other engineers' load):
+
+* a colour half-sweep computes the Jacobi value of *every* cell (its neighbours are all of
+  the other colour, so none changes during the half-sweep) and blends it in through the
+  colour mask, writing into a second buffer (ping-pong, so one loop reads only E and
+  writes only F). Twice the arithmetic, but contiguous and vectorised, where the strided
+  ``j += 2`` loop was not: 120 x 120 half-sweep 4.2 us (blend through a scratch row 5.9 us);
+* every loop walks shifted 1-D views with a non-negative index (flat ``E[k - W]`` indexing
+  kept numba's negative-index wraparound and did not vectorise: 61 us per half-sweep), and
+  touches few arrays (LLVM gives up vectorising when the runtime alias checks exceed its
+  limit; the fused bilinear prolongation took 12 us, the two-pass one 5 us);
+* float32 V-cycle: 1.3-1.6x faster than float64 in the same kernels;
+* the whole batch in one compiled call, slices loaded inside it: no Python between kernels.
+
+Together with the solver's reused workspace: warm 11-slice solve 17-19 ms -> 6.4-6.9 ms
+CPU (V-cycle 64 us, CG vector work about 25 us per slice and iteration, 57 slice-iterations).
+Tried and not kept: V(1,1) (85 slice-iterations, 7.6 ms), V(3,3) / V(3,2) (48 / 53,
+6.5 ms), coarsest level 8 instead of 4, 2 or 4 coarsest sweeps instead of 10 (all
+within noise of the default), and a warm start interpolated in time between the previous
+step's slices (56 -> 55 slice-iterations).
 """
 
 from __future__ import annotations
