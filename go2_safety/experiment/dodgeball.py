@@ -65,6 +65,15 @@ class TrialResult:
     robot_stopped: bool = True   # |v| of the robot < 0.05 m/s at the end of the run
 
 
+def _truth_record(t: float, robot, state, truth) -> dict:
+    """The /truth/ground_truth message of one frame (world frame, m, m/s, rad)."""
+    return {"stamp": t, "robot_pose": [robot.x, robot.y, robot.yaw],
+            "robot_velocity": [robot.vx, robot.vy, robot.yaw_rate],
+            "ball_position": state.ball_position.tolist(), "ball_velocity": state.ball_velocity.tolist(),
+            "ball_phase": state.ball_phase, "ball_robot_clearance": truth.ball_clearance,
+            "wall_margin": truth.region_margin}
+
+
 def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, duration_s: float = 4.0,
               mcap_path: str | Path | None = None, fault: FaultHook | None = None,
               trial_seed: int = 0, endpoint: str | None = None, link_endpoint: str | None = None) -> TrialResult:
@@ -105,7 +114,6 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
                 "scenario": scenario.model_dump_json(), "trial_seed": str(trial_seed)}))
         lock = Lockstep(link, sim, clock, timeout=2.0)
         lock.wait_connected()
-        first = renderer.render(world.state())
         # The simulated operator: prompts on the held ball, the ramp's footprint as a static polygon.
         pipeline = Pipeline(configure_for_scenario(config, scenario), controller)
         link_lost = False
@@ -123,7 +131,7 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
             pose = (tr.x, tr.y, tr.yaw) if rx is None else (rx.x, rx.y, rx.yaw)
             cmd = None
             if ctx.camera_on:
-                frame = first if k == 0 else renderer.render(state)
+                frame = renderer.render(state)
                 cmd = pipeline.step(t, frame.jpeg, pose)
                 link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=t)
                 if recorder is not None:
@@ -158,11 +166,7 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
                 tlog.snapshots.append((t - scenario.release_time, np.array(pipeline.field.slices[0]),
                                        (tr.x, tr.y, tr.yaw), tuple(ball)))
             if recorder is not None:
-                recorder.write_json("/truth/ground_truth", t, {
-                    "stamp": t, "robot_pose": [tr.x, tr.y, tr.yaw], "robot_velocity": [tr.vx, tr.vy, tr.yaw_rate],
-                    "ball_position": state.ball_position.tolist(), "ball_velocity": state.ball_velocity.tolist(),
-                    "ball_phase": state.ball_phase, "ball_robot_clearance": truth.ball_clearance,
-                    "wall_margin": truth.region_margin}, "go2_safety.GroundTruth")
+                recorder.write_json("/truth/ground_truth", t, _truth_record(t, tr, state, truth), "go2_safety.GroundTruth")
         end = sim.truth()
         faults = [f"{t:.3f}s {r.kind}: {r}" for t, r in link.faults] + lost
         if recorder is not None:
