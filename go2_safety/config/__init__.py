@@ -14,10 +14,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
-from pydantic import Field, ValidationError
+from pydantic import Field
 
-from go2_safety.config._base import Section, format_validation_error
+from go2_safety.config._base import Section, read_yaml, validate_mapping
 from go2_safety.config.arena import ArenaConfig, FootprintConfig
 from go2_safety.config.bridge import BridgeConfig, EStopConfig, TlsConfig
 from go2_safety.config.camera import CameraConfig, FloorPoint
@@ -25,7 +24,6 @@ from go2_safety.config.controller import ControllerConfig
 from go2_safety.config.perception import PerceptionConfig
 from go2_safety.config.poisson import PoissonConfig
 from go2_safety.config.recording import RecordingConfig
-from go2_safety.errors import ConfigError
 
 __all__ = [
     "ArenaConfig", "BridgeConfig", "CameraConfig", "Config", "ControllerConfig", "EStopConfig",
@@ -50,23 +48,9 @@ class Config(Section):
 
 def config_from_dict(data: dict[str, Any] | None, source: str = "config") -> Config:
     """Validate a mapping (as read from YAML) into a frozen :class:`Config`."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: the top level must be a mapping of sections, got {type(data).__name__}")
-    try:
-        return Config.model_validate(data)
-    except ValidationError as err:
-        raise format_validation_error(err, source) from None
+    return validate_mapping(Config, data, source, "configuration (sections at the top level)")
 
 
 def load_config(path: str | Path) -> Config:
     """Read and validate a YAML config file."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{p}: no such config file")
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{p}: not valid YAML: {err}") from None
-    return config_from_dict(data, str(p))
+    return config_from_dict(read_yaml(path, "config"), str(path))

@@ -8,8 +8,10 @@ path, e.g. ``controller.alpha: Input should be less than 1 (got 1.2)``.
 
 from __future__ import annotations
 
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
 
+import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from go2_safety.errors import ConfigError
@@ -38,3 +40,29 @@ def format_validation_error(err: ValidationError, source: str = "config") -> Con
         suffix = "" if item["type"] in ("extra_forbidden", "missing") else f" (got {got!r})"
         lines.append(f"{path}: {msg}{suffix}")
     return ConfigError(f"{source}: invalid configuration\n  " + "\n  ".join(lines))
+
+
+S = TypeVar("S", bound=Section)
+
+
+def validate_mapping(model: type[S], data: Any, source: str, what: str = "configuration") -> S:
+    """Validate a mapping (as read from YAML; None = all defaults) into ``model``; errors name the field."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: a {what} must be a mapping of keys, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise format_validation_error(err, source) from None
+
+
+def read_yaml(path: str | Path, what: str = "config") -> Any:
+    """The parsed content of a YAML file; a missing file or bad YAML is a ConfigError."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such {what} file")
+    try:
+        return yaml.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{p}: not valid YAML: {err}") from None

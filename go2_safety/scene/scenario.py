@@ -20,11 +20,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from go2_safety.config._base import NonNegFloat, PositiveFloat, Section, Vec2, format_validation_error
-from go2_safety.errors import ConfigError
+from go2_safety.config._base import NonNegFloat, PositiveFloat, Section, Vec2, read_yaml, validate_mapping
 
 
 class RampConfig(Section):
@@ -180,23 +178,9 @@ class ScenarioConfig(Section):
 
 def scenario_from_dict(data: dict | None, source: str = "scenario") -> ScenarioConfig:
     """Validate a mapping into a :class:`ScenarioConfig`; errors name the field."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a scenario must be a mapping, got {type(data).__name__}")
-    try:
-        return ScenarioConfig.model_validate(data)
-    except ValidationError as err:
-        raise format_validation_error(err, source) from None
+    return validate_mapping(ScenarioConfig, data, source, "scenario")
 
 
 def load_scenario(path: str | Path) -> ScenarioConfig:
-    """Read a scenario YAML file (every key optional; see ``configs/scenario.yaml``)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{p}: no such scenario file")
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{p}: not valid YAML: {err}") from None
-    return scenario_from_dict(data, str(p))
+    """Read a scenario YAML file (every key optional; see ``configs/scenarios/dodgeball.yaml``)."""
+    return scenario_from_dict(read_yaml(path, "scenario"), str(path))
