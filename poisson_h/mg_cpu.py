@@ -64,14 +64,14 @@ class CpuMultigridPCG:
         self._ws_key: tuple[int, int, int] | None = None
 
     def _workspace(self, nb: int, rows: int, cols: int) -> dict[str, np.ndarray]:
-        """Arrays of the last batch shape, kept between calls (not thread-safe).
+        """Arrays for batches of up to the largest ``nb`` seen (first axis), kept between calls.
 
         Reusing them matters: fresh multi-MB arrays come from mmap and page-fault on first
         touch, which cost as much as the solve itself when the solver ran inside the builder.
         Halo entries are zero from allocation and never written; everything else is
-        overwritten by each solve before it is read.
+        overwritten by each solve before it is read. Not thread-safe (one solver per thread).
         """
-        if self._ws_key != (nb, rows, cols):
+        if self._ws_key is None or self._ws_key[1:] != (rows, cols) or self._ws_key[0] < nb:
             off, hs, ws = level_shapes(rows, cols, self.coarsest)
             total = int(off[-1] + (hs[-1] + 2) * (ws[-1] + 2))
             n0 = (rows + 2) * (cols + 2)
@@ -83,7 +83,8 @@ class CpuMultigridPCG:
                 **{k: np.zeros((nb, total), dt) for k in ("U", "WR", "WB", "E", "F", "R")},
             )
             self._ws_key = (nb, rows, cols)
-        return self._ws
+        batch = ("x", "b", "r", "p", "ap", "t", "U", "WR", "WB", "E", "F", "R")
+        return {k: v[:nb] if k in batch else v for k, v in self._ws.items()}
 
     def solve(
         self,

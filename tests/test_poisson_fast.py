@@ -66,3 +66,14 @@ def test_batched_forcing_equals_grid_by_grid():
     batch = average_flux_forcing_batch(stack, 0.03, 1.3)
     for k, occ in enumerate(grids):
         np.testing.assert_array_equal(batch[k], average_flux_forcing(occ, 0.03, 1.3))
+
+
+def test_workspace_reused_across_batch_sizes():
+    """A solver that solved a larger batch before gives the same answers on a smaller one."""
+    problems = [random_problem((37, 53), seed) for seed in range(4)]
+    f, d, v = (np.stack(a) for a in zip(*problems))
+    h_ref = solve_direct(f, d, 0.03, v)
+    solver = CpuMultigridPCG()
+    for sl in (slice(0, 4), slice(1, 3), slice(3, 4), slice(0, 4)):
+        h, _ = solver.solve(f[sl], d[sl], 0.03, v[sl], tol=1e-8, max_cycles=100)
+        assert np.abs(h - h_ref[sl]).max() / np.abs(h_ref).max() < 1e-6
