@@ -35,7 +35,7 @@ class PoissonSolver:
         if not self.resolution > 0:
             raise InputError(f"resolution must be > 0 m/cell, got {self.resolution}")
         if self.config.device == "cpu":
-            self.fast = CpuMultigridPCG()
+            self.fast = CpuMultigridPCG(threads=self.config.threads)
         else:
             from poisson_h.multigrid import MultigridSolver
 

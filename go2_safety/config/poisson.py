@@ -24,3 +24,7 @@ class PoissonConfig(Section):
     slices: int = Field(11, ge=1, le=64, description="number of time slices K+1 [-]")
     slice_dt: PositiveFloat = Field(0.1, description="time between slices [s]")
     device: str = Field("cpu", description="torch device for the fast solver ('cpu', 'cuda')")
+    threads: int = Field(
+        1, ge=1, le=64,
+        description="CPU threads of the fast solver; 2 pays off on an otherwise idle computer, 1 is faster on a loaded one [-]",
+    )

@@ -22,7 +22,20 @@ from go2_safety.experiment.replay import CAMERA_TOPIC, POSE_TOPIC, _image_payloa
 from go2_safety.recording import RecordingReader, pose_to_xyyaw
 
 
-def bench_pipeline(config: Config, recording: str, controller: str = "mpc-dcbf", repeat: int = 2) -> dict:
+def bench_pipeline(config: Config, recording: str, controller: str = "mpc-dcbf", repeat: int = 2,
+                   compare_threads: int | None = 2) -> dict:
+    """The latency figures with ``config`` as given; with ``compare_threads`` the same run
+    repeated with the Poisson solver on that many threads (key ``poisson_threads_N``)."""
+    result = _bench_once(config, recording, controller, repeat)
+    if compare_threads and compare_threads != config.poisson.threads:
+        other = config.model_copy(update={"poisson": config.poisson.model_copy(update={"threads": compare_threads})})
+        alt = _bench_once(other, recording, controller, repeat)
+        result[f"poisson_threads_{compare_threads}"] = {k: alt[k] for k in ("median_ms", "p99_ms", "stages")}
+    result["poisson_threads"] = config.poisson.threads
+    return result
+
+
+def _bench_once(config: Config, recording: str, controller: str, repeat: int) -> dict:
     from bridge import Go2Link, ManualClock, SimGo2
 
     if repeat < 2:
