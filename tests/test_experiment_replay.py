@@ -72,3 +72,21 @@ def test_replay_of_a_json_compressed_image_recording_from_another_tool(tmp_path)
     assert summary["perception_gaps"] == 0
     img = cv2.imdecode(np.frombuffer(bytes(frames[0].message.data), np.uint8), cv2.IMREAD_COLOR)
     assert img.shape == (480, 640, 3)
+
+
+def test_prompts_from_the_ground_truth_mask_when_the_config_has_none():
+    cfg = load_config(ROOT / "configs" / "sim.yaml")
+    cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(update={"positive_prompts": (),
+                                                                                 "negative_prompts": ()})})
+    from go2_safety.experiment.replay import replay_config
+    from go2_safety.recording import decode_image
+
+    reader = RecordingReader(SHIPPED)
+    out = replay_config(cfg, reader, "/camera/image")
+    msg = next(reader.messages("/truth/mask"))
+    labels = decode_image("/truth/mask", msg.schema_name, msg.message)
+    labels = labels if labels.ndim == 2 else labels[..., 0]
+    pos = np.asarray(out.perception.positive_prompts)
+    assert len(pos) == 5
+    assert all(labels[int(round(v)), int(round(u))] == 255 for u, v in pos)  # every positive click on the ball
+    assert out.camera.homography is not None  # from /camera/info

@@ -73,12 +73,7 @@ def replay_config(config: Config, reader: RecordingReader, camera_topic: str) ->
         msg = _first(reader, MASK_TOPIC)
         labels = decode_image(MASK_TOPIC, msg.schema_name, msg.message)
         labels = labels if labels.ndim == 2 else labels[..., 0]
-
-        class _Truth:  # what operator_prompts reads
-            ball_mask = labels == 255
-            robot_mask = labels == 128
-
-        pos, neg = operator_prompts(_Truth)
+        pos, neg = mask_prompts(labels == 255, labels == 128)
         if not pos:
             raise ConfigError("perception.positive_prompts: the ball is not visible in the recording's first "
                               "frame; give prompts in the config")
@@ -86,18 +81,18 @@ def replay_config(config: Config, reader: RecordingReader, camera_topic: str) ->
     return config.model_copy(update=updates) if updates else config
 
 
-def operator_prompts(truth) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
-    """The simulated operator's clicks on the first frame: positive prompts on the ball,
-    negative prompts on the floor and on the robot (full-resolution pixels (u, v))."""
-    ys, xs = np.nonzero(truth.ball_mask)
+def mask_prompts(ball_mask: np.ndarray, robot_mask: np.ndarray):
+    """Clicks an operator would make, from a ground-truth label image (H, W): five positive
+    prompts inside the ball, negatives on the floor and on the robot; pixels (u, v)."""
+    ys, xs = np.nonzero(ball_mask)
     if xs.size == 0:
         return (), ()
     c = np.array([xs.mean(), ys.mean()])
     r = 0.35 * np.sqrt(xs.size / np.pi)
     pos = c + np.array([[0, 0], [r, 0], [-r, 0], [0, r], [0, -r]])
-    h, w = truth.ball_mask.shape
+    h, w = ball_mask.shape
     neg = [(w * 0.2, h * 0.2), (w * 0.8, h * 0.2), (w * 0.2, h * 0.8), (w * 0.8, h * 0.8), (w * 0.5, h * 0.5)]
-    ry, rx = np.nonzero(truth.robot_mask)
+    ry, rx = np.nonzero(robot_mask)
     if rx.size:
         neg.append((float(rx.mean()), float(ry.mean())))
     return tuple(map(tuple, pos.tolist())), tuple(neg)
