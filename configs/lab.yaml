@@ -1,29 +1,33 @@
-# Lab configuration: real overhead camera and the real Go2 behind zenoh-bridge-dds.
-# Check it with:  go2-safety config check configs/lab.yaml
-# Units: metres [m], seconds [s], radians [rad].
+# Lab configuration: the real overhead camera and the real Go2 behind zenoh-bridge-dds.
+#   go2-safety config check configs/lab.yaml     # validate, print every resolved value
+#   go2-safety run --config configs/lab.yaml     # live run (asks for confirmation)
+# Every key is optional; omitted keys take the defaults documented in go2_safety/config/.
+# Units: metres [m], seconds [s], radians [rad]; pixels [px] with u right, v down.
 name: lab
 
-arena:
-  origin: [0.0, 0.0]
-  size: [3.6, 3.6]
-  resolution: 0.03
-  safe_region: [0.05, 0.05, 3.55, 3.55]
-  goal: [1.75, 2.75]
+arena:                        # the floor grid shared by perception and poisson_h
+  origin: [0.0, 0.0]          # world position of the grid's lower-left corner [m]
+  size: [3.6, 3.6]            # grid extent x, y [m] (120 x 120 cells at 0.03 m)
+  resolution: 0.03            # cell edge [m/cell]
+  safe_region: [0.05, 0.05, 3.55, 3.55]   # inner faces of the walls (xmin, ymin, xmax, ymax) [m]
+  goal: [1.75, 2.75]          # the position the robot holds (paper Sec. V) [m]
 
-footprint:
-  length: 0.74
-  width: 0.37
-  margin: 1.35
-  exponent: 2.0
+footprint:                    # Go2 body buffered into the occupancy: a = margin*L/2, b = margin*W/2
+  length: 0.74                # L [m]
+  width: 0.37                 # W [m]
+  margin: 1.35                # m [-] (1.2-1.35 in the authors' code)
+  exponent: 2.0               # superellipse p [-]
+  yaw_conservative: true      # cover every yaw: the velocity planner does not control yaw
 
 camera:
-  source: opencv
-  uri: "0"                    # OpenCV device index, a video file or an RTSP URL
-  width: 640
+  source: opencv              # opencv | zenoh | mcap (an mcap file dry-runs a recording in real time)
+  uri: "0"                    # OpenCV device index, a video file or an RTSP URL (or the mcap path / Zenoh key)
+  width: 640                  # expected frame size [px]; other sizes are reported as gaps
   height: 480
-  fps: 60.0
-  # Replace with the output of `go2-safety calibrate` for your camera.
-  floor_points:
+  fps: 60.0                   # nominal rate [1/s]: missing frames are counted as dropped
+  stale_s: 0.1                # an older frame (or h field) gives a zero command [s]
+  # Replace with the output of `go2-safety calibrate IMAGE --aruco ... --config configs/lab.yaml --out ...`.
+  floor_points:               # >= 4 pixel <-> floor correspondences (or give `homography: [[...], [...], [...]]`)
     - {pixel: [80.0, 420.0], floor: [0.0, 0.0]}
     - {pixel: [560.0, 420.0], floor: [3.6, 0.0]}
     - {pixel: [560.0, 60.0], floor: [3.6, 3.6]}
@@ -38,27 +42,33 @@ perception:
   prompt_image: ""
   static_polygons: []         # e.g. the ramp's footprint [[[x, y], ...]] [m]
 
+poisson:
+  forcing: average_flux       # mean outward slope dh0 on the boundary (paper [64])
+  slices: 11                  # h(x, t) at t0 + k * slice_dt, k = 0..10 [-]
+  slice_dt: 0.1               # [s]
+  threads: 1                  # 2 on a dedicated robot computer (see `go2-safety bench pipeline`)
+
 controller:
-  kind: mpc-dcbf
-  horizon: 20
-  dt: 0.05
-  alpha: 0.8
-  v_max: 1.0                  # conservative on the real robot [m/s]
+  kind: mpc-dcbf              # mpc-dcbf | mpc (alpha = 0) | dcbf-op (safety filter)
+  horizon: 20                 # N [steps]
+  dt: 0.05                    # planner step [s] (N * dt = 1 s, the span of the h slices)
+  alpha: 0.8                  # DCBF decay h(x_{k+1}) >= alpha h(x_k) [-]
+  v_max: 1.0                  # input bound per axis, conservative on the real robot [m/s]
 
 bridge:
-  mode: client
+  mode: client                # Zenoh session mode
   connect: ["tcp/127.0.0.1:7447"]   # zenoh-bridge-dds on the robot computer (loopback by default)
-  key_preset: zenoh-bridge-dds
-  rate_hz: 100.0
-  stale_s: 0.2
-  vx_limit: [-1.0, 1.0]
-  vy_limit: [-0.8, 0.8]
-  estop:
+  key_preset: zenoh-bridge-dds      # rt/api/sport/request, rt/sportmodestate
+  rate_hz: 100.0              # Move stream rate: the Go2 keeps the last Move for 1 s [Hz]
+  stale_s: 0.2                # planner silent this long -> Move(0,0,0) + StopMove [s]
+  vx_limit: [-1.0, 1.0]       # body-frame command clamps, inside the Go2's own limits [m/s]
+  vy_limit: [-0.8, 0.8]       # [m/s]
+  estop:                      # CAN e-stop heartbeat (python-can)
     enabled: true
     interface: socketcan
     channel: can0
-    action: damp
+    action: damp              # damp (joints limp) | stop_move; latched until reset
 
 recording:
-  enabled: true
+  enabled: true               # everything the pipeline sees and decides, to MCAP
   out_dir: out/recordings
