@@ -46,7 +46,7 @@ poisson:
   forcing: average_flux       # mean outward slope dh0 on the boundary (paper [64])
   slices: 11                  # h(x, t) at t0 + k * slice_dt, k = 0..10 [-]
   slice_dt: 0.1               # [s]
-  threads: 1                  # 2 on a dedicated robot computer (see `go2-safety bench pipeline`)
+  threads: 2                  # a dedicated 2-core computer: 2 threads halve the solve (`go2-safety bench pipeline`); use 1 if it shares the cores
 
 controller:
   kind: mpc-dcbf              # mpc-dcbf | mpc (alpha = 0) | dcbf-op (safety filter)
