@@ -30,6 +30,7 @@ class Received:
     schema_name: str
     log_time_ns: int
     message: object  # decoded protobuf message or JSON object
+    payload: bytes = b""  # the message bytes as sent
 
 
 @dataclass
@@ -93,7 +94,8 @@ class FoxgloveClient:
         sid, log_time = struct.unpack_from("<IQ", frame, 1)
         cid = self.subscriptions[sid]
         ch = self.channels[cid]
-        return Received(ch["topic"], ch["schemaName"], log_time, self._decode(cid, bytes(frame[13:])))
+        payload = bytes(frame[13:])
+        return Received(ch["topic"], ch["schemaName"], log_time, self._decode(cid, payload), payload)
 
     def wait_for_topics(self, topics, deadline: float) -> None:
         while not set(topics) <= set(self.topics()):

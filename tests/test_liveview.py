@@ -113,6 +113,9 @@ class _BlockingChannel:
         self.release = threading.Event()
         self.logged: list[bytes] = []
 
+    def has_sinks(self):
+        return True  # a subscribed client
+
     def log(self, data, log_time=None):
         self.entered.set()
         self.release.wait(30)

@@ -22,6 +22,7 @@ from go2_safety.config.bridge import BridgeConfig, EStopConfig, TlsConfig
 from go2_safety.config.camera import CameraConfig, FloorPoint
 from go2_safety.config.controller import ControllerConfig
 from go2_safety.config.latency import LatencyConfig
+from go2_safety.config.liveview import LiveViewConfig
 from go2_safety.config.perception import PerceptionConfig
 from go2_safety.config.poisson import PoissonConfig
 from go2_safety.config.pose import PoseConfig
@@ -29,7 +30,7 @@ from go2_safety.config.recording import RecordingConfig
 
 __all__ = [
     "ArenaConfig", "BridgeConfig", "CameraConfig", "Config", "ControllerConfig", "EStopConfig",
-    "FloorPoint", "FootprintConfig", "LatencyConfig", "PerceptionConfig", "PoissonConfig", "PoseConfig",
+    "FloorPoint", "FootprintConfig", "LatencyConfig", "LiveViewConfig", "PerceptionConfig", "PoissonConfig", "PoseConfig",
     "RecordingConfig",
     "TlsConfig", "config_from_dict", "load_config",
 ]
@@ -49,6 +50,7 @@ class Config(Section):
     recording: RecordingConfig = Field(default_factory=RecordingConfig)
     latency: LatencyConfig = Field(default_factory=LatencyConfig)
     pose: PoseConfig = Field(default_factory=PoseConfig)
+    liveview: LiveViewConfig = Field(default_factory=LiveViewConfig)
 
     @model_validator(mode="after")
     def _check(self) -> "Config":

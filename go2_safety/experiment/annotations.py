@@ -13,6 +13,11 @@ Channels (Foxglove schemas where one exists):
   /planner/diagnostics    JSON                       h, alpha, slack, status, solve and stage times, the
                                                      active DCBF rows (go2_safety.recording.overlays)
 Extra channels (ground truth, bridge faults) are written by the callers with ``write_json``.
+
+With a live view (:class:`go2_safety.liveview.LiveView`) and a file, the file's bytes are
+handed to the view. With a live view and no file (``--no-record``), :meth:`AnnotatedRecorder.frame`
+only hands the view references to the frame's existing objects and every message is built on
+the view's publisher thread, for subscribed channels only (:mod:`go2_safety.liveview.server`).
 """
 
 from __future__ import annotations
@@ -42,8 +47,11 @@ class AnnotatedRecorder:
         """``path`` None: no file, only the live view (a :class:`go2_safety.liveview.LiveView`) is fed."""
         rc = config.recording
         meta = {"controller": controller, "config": config.model_dump_json(), **(metadata or {})}
-        self.rec = Recorder(path, chunk_size=rc.chunk_size, compression=rc.compression, metadata=meta, live=live,
-                            flush_interval_s=rc.flush_interval_s)
+        # no file: build everything on the live view's publisher thread (the loop only hands off references)
+        self._defer = getattr(live, "defer", None) if path is None else None
+        self.live = live
+        self.rec = Recorder(path, chunk_size=rc.chunk_size, compression=rc.compression, metadata=meta,
+                            live=live.direct if self._defer is not None else live, flush_interval_s=rc.flush_interval_s)
         self.config = config
         self.controller = controller
         self.alpha = 0.0 if controller == "mpc" else config.controller.alpha
@@ -55,10 +63,19 @@ class AnnotatedRecorder:
         self._body = (L, W, 0.4)
 
     def write_json(self, topic: str, stamp: float, obj: dict, schema: str) -> None:
-        self.rec.write_json(topic, stamp, obj, schema=schema)
+        if self._defer is not None:
+            self._defer(self.rec.write_json, topic, stamp, obj, schema)
+        else:
+            self.rec.write_json(topic, stamp, obj, schema=schema)
 
     def write_image(self, stamp: float, jpeg: bytes | None) -> None:
         """/camera/image: a JPEG/PNG/WebP frame captured at ``stamp`` [s] (other payloads are not recorded)."""
+        if self._defer is not None:
+            self._defer(self._write_image, stamp, jpeg)
+        else:
+            self._write_image(stamp, jpeg)
+
+    def _write_image(self, stamp: float, jpeg: bytes | None) -> None:
         fmt = None if jpeg is None else image_format(jpeg)
         if fmt is not None:
             self.rec.write_image("/camera/image", stamp, jpeg, fmt=fmt)
@@ -72,27 +89,44 @@ class AnnotatedRecorder:
 
         ``stamp``: the frame's capture time [s] (the image's and its annotations' log time);
         ``at``: when the pipeline's outputs became available [s] (their log time; default ``stamp``).
+        The pipeline's outputs are taken by reference (they are fresh or read-only per frame).
         """
+        camera = getattr(getattr(getattr(pipeline, "perception", None), "pipeline", None), "camera", None)
+        args = (stamp, jpeg, pose, cmd, pipeline.last_perception, pipeline.field, camera, at)
+        if self._defer is not None:
+            self._defer(self._frame, *args)
+            return
+        hold = getattr(self.live, "hold", None)
+        if hold is None:
+            self._frame(*args)
+            return
+        hold()  # the live view's publisher wakes once, after the frame's last message
+        try:
+            self._frame(*args)
+        finally:
+            self.live.release()
+
+    def _frame(self, stamp: float, jpeg: bytes | None, pose, cmd, p, field, camera, at: float | None) -> None:
         rec, arena = self.rec, self.config.arena
-        self.write_image(stamp, jpeg)
+        self._write_image(stamp, jpeg)
         capture = stamp
         stamp = stamp if at is None else float(at)
         x, y, yaw = (float(v) for v in pose)
         rec.write_pose("/robot/pose", stamp, x, y, yaw)
-        p = pipeline.last_perception
         if self._n % self.every == 0 and p is not None:
-            occ = p.static_occupancy.astype(np.uint8)
-            for layer in p.dynamic_layers:
-                occ[layer] = 2
-            rec.write_grid("/perception/occupancy", stamp, occ, arena.origin, arena.resolution, field="occupancy")
-            if pipeline.field is not None:
-                h0 = np.asarray(pipeline.field.slices[0], dtype=np.float32)
+            if rec.wants("/perception/occupancy"):
+                occ = p.static_occupancy.astype(np.uint8)
+                for layer in p.dynamic_layers:
+                    occ[layer] = 2
+                rec.write_grid("/perception/occupancy", stamp, occ, arena.origin, arena.resolution, field="occupancy")
+            if field is not None and rec.wants("/safety/h"):
+                h0 = np.asarray(field.slices[0], dtype=np.float32)
                 rec.write_grid("/safety/h", stamp, h0, arena.origin, arena.resolution, field="h")
         self._n += 1
         # Entities with fixed ids, written every frame (possibly empty), so nothing stale stays on screen.
         centroids = np.zeros((0, 2)) if p is None else np.asarray(p.centroids, dtype=float).reshape(-1, 2)
         plan = cmd.plan if cmd.plan.shape[0] > 1 else np.array([[x, y], [x, y]])
-        resid = dcbf_residuals(pipeline.field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
+        resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
         active = np.flatnonzero(resid <= ACTIVE_TOL)
         active_xy = cmd.plan[active + 1] if active.size else np.zeros((0, 2))
         rec.write_scene("/scene", stamp, [
@@ -101,7 +135,7 @@ class AnnotatedRecorder:
             Polyline("plan", plan, (0.1, 0.8, 0.3, 1.0), 0.02),
             Spheres("dcbf_active", np.c_[active_xy, np.full(len(active_xy), 0.03)], 0.045, (0.9, 0.1, 0.6, 0.9)),
         ])
-        self._annotate_image(capture, pipeline, (x, y), centroids, cmd.plan, active_xy)
+        self._annotate_image(capture, camera, (x, y), centroids, cmd.plan, active_xy)
         vx_m, vy_m = self._velocity.update(stamp, x, y)
         self.write_json("/robot/velocity", stamp, {"stamp": stamp, "vx": vx_m, "vy": vy_m, "speed": float(np.hypot(vx_m, vy_m)),
                                                    "source": "successive poses"}, VELOCITY_SCHEMA)
@@ -117,10 +151,9 @@ class AnnotatedRecorder:
             "timings_ms": {k: round(v, 4) for k, v in cmd.timings_ms.items()},
         }, DIAGNOSTICS_SCHEMA)
 
-    def _annotate_image(self, stamp: float, pipeline, robot_xy, centroids, plan, active_xy) -> None:
+    def _annotate_image(self, stamp: float, camera, robot_xy, centroids, plan, active_xy) -> None:
         """/camera/annotations: obstacles, plan, active DCBF rows and the robot drawn on the camera image."""
-        camera = getattr(getattr(getattr(pipeline, "perception", None), "pipeline", None), "camera", None)
-        if camera is None:
+        if camera is None or not self.rec.wants("/camera/annotations"):
             return
         items = []
         obs = project_to_image(camera, centroids, self.config.perception.obstacle_height)
@@ -138,7 +171,10 @@ class AnnotatedRecorder:
         self.rec.write_image_annotations("/camera/annotations", stamp, items)
 
     def close(self) -> None:
-        self.rec.close()
+        if self._defer is not None:
+            self._defer(self.rec.close)  # after the frames still queued for the publisher thread
+        else:
+            self.rec.close()
 
     def __enter__(self) -> "AnnotatedRecorder":
         return self

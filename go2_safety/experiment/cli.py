@@ -68,7 +68,7 @@ def _dodgeball(args: argparse.Namespace) -> int:
                         pose_source=args.pose_source)
     bar = _progress(spec.trials * len(controllers), "trials")
     try:
-        with open_live_view(args.foxglove) as live:
+        with open_live_view(args.foxglove, cfg.liveview) as live:
             result = run_campaign(cfg, base, spec, progress=lambda: bar.update(1), live=live)
     finally:
         bar.close()
@@ -122,7 +122,7 @@ def _replay(args: argparse.Namespace) -> int:
     n = channels.get(pick_topic(reader, args.camera_topic, IMAGE_SCHEMAS, "--camera-topic"))
     bar = _progress(n.count if n and n.count else 0, "frames")
     try:
-        with open_live_view(args.foxglove) as live:
+        with open_live_view(args.foxglove, cfg.liveview) as live:
             summary = replay(args.recording, cfg, out,
                              ReplayOptions(args.controller, args.camera_topic, args.pose_topic,
                                            tf_child_frame=args.tf_child_frame, realtime=args.realtime),
@@ -141,7 +141,7 @@ def _run(args: argparse.Namespace) -> int:
     from go2_safety.experiment.live import run_live
 
     cfg = load_config(args.config)
-    with open_live_view(args.foxglove) as live:
+    with open_live_view(args.foxglove, cfg.liveview) as live:
         return run_live(cfg, controller=args.controller, assume_yes=args.yes, duration_s=args.duration, live=live,
                         pose_source=args.pose_source)
 

@@ -13,6 +13,7 @@ import contextlib
 import sys
 from collections.abc import Iterator
 
+from go2_safety.config.liveview import LiveViewConfig
 from go2_safety.liveview.server import DEFAULT_ENDPOINT, EVENT_TOPICS, ChannelSpec, LiveView, parse_endpoint
 
 __all__ = ["DEFAULT_ENDPOINT", "EVENT_TOPICS", "ChannelSpec", "LiveView", "add_foxglove_argument", "open_live_view",
@@ -27,13 +28,16 @@ def add_foxglove_argument(parser: argparse.ArgumentParser) -> None:
 
 
 @contextlib.contextmanager
-def open_live_view(endpoint: str | None) -> Iterator[LiveView | None]:
-    """A started :class:`LiveView` on ``endpoint`` ('HOST:PORT'), or None when ``endpoint`` is None."""
+def open_live_view(endpoint: str | None, config: LiveViewConfig | None = None) -> Iterator[LiveView | None]:
+    """A started :class:`LiveView` on ``endpoint`` ('HOST:PORT'), or None when ``endpoint`` is None.
+
+    ``config``: queue sizes and rate limits (the run's ``liveview`` section; default: its defaults).
+    """
     if endpoint is None:
         yield None
         return
     host, port = parse_endpoint(endpoint)
-    view = LiveView(host, port)
+    view = LiveView(host, port, config=config)
     print(f"Foxglove live view: {view.url} (Foxglove: Open connection -> Foxglove WebSocket -> {view.url}; "
           "layout configs/foxglove/go2_safety_layout.json)", file=sys.stderr, flush=True)
     try:

@@ -7,21 +7,37 @@ schema record the MCAP file gets (name, encoding, FileDescriptorSet / JSON Schem
 each message goes out as the very bytes written to the file. So a live view and the file
 cannot disagree about a schema.
 
-The control loop never waits on it: :meth:`LiveView.offer` appends to a bounded deque (the
-oldest message is dropped when it is full, and counted) and returns; a daemon publisher
-thread takes the messages off and hands them to the SDK, whose server queues per client
-(again bounded, oldest dropped) and sends on its own threads. Channel creation also happens
-on the publisher thread. Live messages carry the wall clock at :meth:`offer` as their log
-time (the message's own ``timestamp`` field keeps the recorder's stamp), so consecutive
-trials or replays do not run the live clock backwards.
+What the control loop's thread does (the hand-off, nothing else):
 
-What stays on the loop thread is what recording costs anyway: the recorder builds and
-serialises each message once there (for the file and the view alike); with recording off
-(``--no-record``) that same work (~1 ms per frame for the annotated channels) is done for the
-view alone.
+- :meth:`LiveView.offer` (a recorder that writes a file: the message's bytes exist already,
+  the file needs them) appends a reference to those bytes to a bounded deque, unless the
+  channel is open and no client subscribes to it (then nothing is handed off at all);
+- :meth:`LiveView.defer` (a recorder without a file, e.g. ``--no-record``: nothing is
+  serialised for a file) appends a call and references to the frame's already existing
+  objects (JPEG bytes, pose, command, perception result, h field); the messages are built
+  and serialised on the publisher thread, and only for channels a client subscribes to;
+- :meth:`hold` / :meth:`release` around one frame's messages, so the publisher thread
+  wakes once per frame, after the frame's last message.
 
-Messages on ``event_topics`` (JSON objects: stops and faults) are also sent as server status
-notices, which Foxglove shows as the connection's problems/notifications.
+When the deque is full the oldest hand-off is dropped (and counted); the loop never waits.
+A daemon publisher thread takes the hand-offs off, skips channels nobody subscribes to
+(``Channel.has_sinks()``: the SDK's server subscribes to a channel only while a client
+does), throttles heavy channels to ``max_rate_hz`` (default: every ``foxglove.Grid`` at
+10 Hz; the camera at its own rate; see :class:`go2_safety.config.LiveViewConfig`) and hands
+the bytes to the SDK, whose server queues per client (bounded, oldest dropped) and sends on
+its own (Rust) threads. Camera frames go out as the JPEG bytes the camera produced, inside
+the recorder's ``foxglove.CompressedImage``: nothing is decoded or re-encoded for the view.
+
+The GIL: the SDK's ``Channel.log`` holds it (foxglove-sdk 0.30 does not release it around
+the copy into its queues), and protobuf/JSON serialisation in Python needs it, so neither can
+run outside it; the publisher keeps its turns short instead (one wake-up per frame, only
+subscribed and due channels, ~6-20 us per message handed to the SDK) and its sending, which is
+most of the work, runs on the SDK's threads without the GIL.
+
+Live messages carry the wall clock at the hand-off as their log time (the message's own
+``timestamp`` field keeps the recorder's stamp), so consecutive trials or replays do not run
+the live clock backwards. Messages on ``event_topics`` (JSON objects: stops and faults) are
+also sent as server status notices, which Foxglove shows as the connection's notifications.
 """
 
 from __future__ import annotations
@@ -33,6 +49,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
+from go2_safety.config.liveview import LiveViewConfig
 from go2_safety.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -40,6 +57,12 @@ log = logging.getLogger(__name__)
 DEFAULT_ENDPOINT = "127.0.0.1:8765"
 #: Topics whose JSON messages are also sent as status notices (stops, faults).
 EVENT_TOPICS = ("/events", "/bridge/faults")
+#: The publisher thread also wakes this often when nothing woke it (a safety net: a hand-off made while
+#: another thread held the view) [s]; each wake-up costs ~0.03-0.1 ms CPU here, so not more often.
+IDLE_WAKE_S = 1.0
+#: Depth of the rate limiter's token bucket [messages]: a stream at the limit whose spacing jitters by
+#: up to +-25 % of the period passes whole; a faster one is thinned to the limit on average.
+RATE_BURST = 1.5
 
 
 def parse_endpoint(text: str) -> tuple[str, int]:
@@ -74,18 +97,19 @@ class LiveView:
 
     Args:
         host, port: where to listen (port 0: any free port; see :attr:`port`).
-        queue_size: messages held between the loop and the publisher thread [-].
-        client_backlog: messages the SDK holds per client before dropping the oldest [-].
+        config: queue sizes and per-channel rate limits (:class:`go2_safety.config.LiveViewConfig`).
+        queue_size, client_backlog: override the config's (hand-offs / messages per client) [-].
         event_topics: JSON topics also sent as status notices.
-        batch_s: after the first message of a burst, wait this long and publish the burst at once [s]
-            (fewer wake-ups of the publisher thread, each of which takes the GIL from the loop).
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8765, *, queue_size: int = 512,
-                 client_backlog: int = 512, event_topics: tuple[str, ...] = EVENT_TOPICS,
-                 name: str = "go2-safety", batch_s: float = 0.002) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = 8765, *, config: LiveViewConfig | None = None,
+                 queue_size: int | None = None, client_backlog: int | None = None,
+                 event_topics: tuple[str, ...] = EVENT_TOPICS, name: str = "go2-safety") -> None:
         import foxglove
 
+        cfg = config if config is not None else LiveViewConfig()
+        queue_size = cfg.queue_size if queue_size is None else int(queue_size)
+        client_backlog = cfg.client_backlog if client_backlog is None else int(client_backlog)
         if queue_size < 1 or client_backlog < 1:
             raise InputError(f"queue_size and client_backlog must be >= 1, got {queue_size}, {client_backlog}")
         self._foxglove = foxglove
@@ -99,17 +123,26 @@ class LiveView:
         self.host = host
         self.port = self._server.port
         self.event_topics = frozenset(event_topics)
-        self.batch_s = float(batch_s)
-        self._queue: deque[tuple[str, int, bytes]] = deque(maxlen=queue_size)
+        self.max_rate_hz = dict(cfg.max_rate_hz)
+        self._queue: deque[tuple] = deque(maxlen=queue_size)
         self._specs: dict[str, ChannelSpec] = {}
         self._pending_specs: deque[ChannelSpec] = deque()
-        self._channels: dict[str, object] = {}
+        self._channels: dict[str, object] = {}  # topic -> the SDK's BaseChannel (written by the publisher thread)
         self._live_specs: dict[str, ChannelSpec] = {}
+        self._rate_hz: dict[str, float] = {}     # topic -> its max_rate_hz (absent: no limit)
+        self._bucket: dict[str, tuple[float, int]] = {}  # topic -> (tokens, log time of the last update [ns])
+        self._t_ns = 0                           # log time of the hand-off being processed (publisher thread)
+        self._held = 0
+        self._busy = False
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self.offered = 0
-        self.dropped = 0
-        self.published = 0
+        self.direct = _DirectSink(self)
+        self.offered = 0       # messages offered by recorders (both paths)
+        self.deferred = 0      # calls handed off with defer()
+        self.dropped = 0       # hand-offs dropped because the queue was full (oldest first)
+        self.unsubscribed = 0  # messages skipped: no client subscribes to the channel
+        self.throttled = 0     # messages skipped by max_rate_hz
+        self.published = 0     # messages handed to the SDK
         self.errors = 0
         self._thread = threading.Thread(target=self._run, name="foxglove-live-view", daemon=True)
         self._thread.start()
@@ -127,62 +160,129 @@ class LiveView:
             return
         self._specs[spec.topic] = spec
         self._pending_specs.append(spec)
-        self._wake.set()
+        self._put(None)
 
     def offer(self, topic: str, data: bytes) -> None:
-        """Queue one message for the live view; drops the oldest queued one when the queue is full."""
-        q = self._queue
-        if len(q) == q.maxlen:
-            self.dropped += 1
-        q.append((topic, time.time_ns(), data))
+        """Hand one message's (already existing) bytes to the live view; nothing when nobody subscribes to it."""
         self.offered += 1
-        if not self._wake.is_set():
+        ch = self._channels.get(topic)
+        if ch is not None and not ch.has_sinks():
+            self.unsubscribed += 1
+            return
+        self._put((topic, time.time_ns(), data))
+
+    def defer(self, fn, *args) -> None:
+        """Run ``fn(*args)`` on the publisher thread (``args``: references the loop will not change afterwards)."""
+        self.deferred += 1
+        self._put((fn, time.time_ns(), args))
+
+    def wants(self, topic: str) -> bool:
+        """False when ``topic``'s channel is open and no client subscribes to it (a recorder then builds nothing)."""
+        ch = self._channels.get(topic)
+        return ch is None or ch.has_sinks()
+
+    def hold(self) -> None:
+        """Do not wake the publisher until :meth:`release` (one wake-up per frame instead of one per message)."""
+        self._held += 1
+
+    def release(self) -> None:
+        self._held = max(0, self._held - 1)
+        if not self._held and self._queue and not self._wake.is_set():
+            self._wake.set()
+
+    def _put(self, item) -> None:
+        q = self._queue
+        if item is not None:
+            if len(q) == q.maxlen:
+                self.dropped += 1
+            q.append(item)
+        if not self._held and not self._wake.is_set():
             self._wake.set()
 
     # --- publisher thread ----------------------------------------------------------------
     def _run(self) -> None:
-        while not self._stop.is_set():
-            if self._wake.wait(0.1) and not self._stop.is_set():
-                time.sleep(self.batch_s)  # gather the rest of the frame's burst: one GIL round trip per batch
+        while True:
+            self._wake.wait(IDLE_WAKE_S)
             self._wake.clear()
+            self._busy = True
             self._drain()
-        self._drain()
+            self._busy = False
+            if self._stop.is_set():
+                self._drain()
+                return
 
     def _drain(self) -> None:
         while self._pending_specs:
             self._open(self._pending_specs.popleft())
         q = self._queue
-        while q:
+        while True:
             try:
-                topic, t_ns, data = q.popleft()
+                head, t_ns, payload = q.popleft()
             except IndexError:
                 return
-            ch = self._channels.get(topic)
-            if ch is None:
+            if isinstance(head, str):
+                self._publish(head, t_ns, payload)
                 continue
+            self._t_ns = t_ns
             try:
-                ch.log(data, log_time=t_ns)
-                self.published += 1
-                if topic in self.event_topics:
-                    self._status(topic, data)
+                head(*payload)
             except Exception as err:  # noqa: BLE001 - a live-view fault must never reach the loop
-                self.errors += 1
-                if self.errors <= 3:
-                    log.warning("live view: %s: cannot publish: %s", topic, err)
+                self._error("deferred frame", err)
+
+    def _publish(self, topic: str, t_ns: int, data: bytes) -> None:
+        ch = self._channels.get(topic)
+        if ch is None or not ch.has_sinks():
+            self.unsubscribed += 1
+            return
+        if topic in self._rate_hz and not self._take(topic, t_ns):
+            self.throttled += 1
+            return
+        try:
+            ch.log(data, t_ns)
+            self.published += 1
+            if topic in self.event_topics:
+                self._status(topic, data)
+        except Exception as err:  # noqa: BLE001
+            self._error(topic, err)
+
+    def _tokens(self, topic: str, t_ns: int) -> float:
+        tokens, last = self._bucket.get(topic, (RATE_BURST, t_ns))
+        return min(RATE_BURST, tokens + max(0, t_ns - last) * 1e-9 * self._rate_hz[topic])
+
+    def _take(self, topic: str, t_ns: int) -> bool:
+        """Token bucket at the topic's rate limit, RATE_BURST deep: spend one token if there is one."""
+        tokens = self._tokens(topic, t_ns)
+        ok = tokens >= 1.0
+        self._bucket[topic] = (tokens - 1.0 if ok else tokens, t_ns)
+        return ok
+
+    def _due(self, topic: str, t_ns: int) -> bool:
+        return topic not in self._rate_hz or self._tokens(topic, t_ns) >= 1.0
 
     def _open(self, spec: ChannelSpec) -> None:
         fg = self._foxglove
+        if self._live_specs.get(spec.topic) == spec:
+            return
         old = self._channels.pop(spec.topic, None)
         if old is not None:
             old.close()
         try:
             schema = fg.Schema(name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data)
-            self._channels[spec.topic] = fg.Channel(spec.topic, schema=schema, message_encoding=spec.message_encoding,
-                                                    context=self._context)
+            ch = fg.Channel(spec.topic, schema=schema, message_encoding=spec.message_encoding, context=self._context)
+            hz = self.max_rate_hz.get(spec.topic, self.max_rate_hz.get(spec.schema_name))
+            if hz:
+                self._rate_hz[spec.topic] = float(hz)
+            else:
+                self._rate_hz.pop(spec.topic, None)
+            self._channels[spec.topic] = ch.base  # the Rust channel: log(bytes, log_time) without the wrapper's checks
             self._live_specs[spec.topic] = spec
         except Exception as err:  # noqa: BLE001
-            self.errors += 1
-            log.warning("live view: cannot advertise %s (%s): %s", spec.topic, spec.schema_name, err)
+            self._error(f"advertise {spec.topic} ({spec.schema_name})", err)
+
+    def _error(self, what: str, err: Exception) -> None:
+        self.errors += 1
+        if self.errors <= 3:
+            log.warning("live view: %s: %s: %s", what, type(err).__name__, err)
 
     def _status(self, topic: str, data: bytes) -> None:
         try:
@@ -203,8 +303,14 @@ class LiveView:
         self._server.publish_status(f"{topic}: {kind + ': ' if kind else ''}{text}", level)
 
     # --- lifetime ------------------------------------------------------------------------
+    def idle(self) -> bool:
+        """True when every hand-off so far has been taken off the queue and dealt with."""
+        return not self._queue and not self._busy and not self._pending_specs
+
     def stats(self) -> dict[str, int]:
-        return {"offered": self.offered, "published": self.published, "dropped": self.dropped, "errors": self.errors}
+        return {"offered": self.offered, "deferred": self.deferred, "published": self.published,
+                "dropped": self.dropped, "unsubscribed": self.unsubscribed, "throttled": self.throttled,
+                "errors": self.errors}
 
     def close(self) -> None:
         """Publish what is queued, then stop the server; idempotent."""
@@ -223,3 +329,37 @@ class LiveView:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _DirectSink:
+    """The live sink of recorders that run on the publisher thread (inside :meth:`LiveView.defer` calls).
+
+    ``advertise`` opens the channel at once, ``offer`` publishes at once (log time: the hand-off's),
+    ``wants`` tells the recorder whether to build a message at all (subscribed and due).
+    """
+
+    def __init__(self, view: LiveView) -> None:
+        self._view = view
+
+    def advertise(self, spec: ChannelSpec) -> None:
+        v = self._view
+        v._specs[spec.topic] = spec
+        v._open(spec)
+
+    def offer(self, topic: str, data: bytes) -> None:
+        v = self._view
+        v.offered += 1
+        v._publish(topic, v._t_ns, data)
+
+    def wants(self, topic: str) -> bool:
+        v = self._view
+        ch = v._channels.get(topic)
+        if ch is None:
+            return True  # not advertised yet: the first message opens the channel
+        if not ch.has_sinks():
+            v.unsubscribed += 1
+            return False
+        if not v._due(topic, v._t_ns):
+            v.throttled += 1
+            return False
+        return True

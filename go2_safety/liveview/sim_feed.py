@@ -20,15 +20,23 @@ EVENT_SCHEMA = "go2_safety.Event"  # the stop/fault events of `run` (kind, reaso
 
 
 class SimGo2Feed:
-    """Publishes one :class:`bridge.dynamics.SimTruth` per :meth:`publish` to a live view."""
+    """Publishes one :class:`bridge.dynamics.SimTruth` per :meth:`publish` to a live view.
+
+    The messages are built on the live view's publisher thread (:meth:`LiveView.defer`); the
+    simulator's thread only hands over the SimTruth.
+    """
 
     def __init__(self, live, body: tuple[float, float, float] = (0.70, 0.31, 0.4)) -> None:
-        self.rec = Recorder(None, live=live)
+        self.live = live
+        self.rec = Recorder(None, live=live.direct)
         self.body = body
         self._damped = False
 
     def publish(self, tr) -> None:
         """``tr``: a SimTruth (t [s] on the simulator clock, pose, velocities, command)."""
+        self.live.defer(self._publish, tr)
+
+    def _publish(self, tr) -> None:
         t = max(0.0, float(tr.t))
         rec = self.rec
         rec.write_pose("/sim/pose", t, tr.x, tr.y, tr.yaw)
@@ -47,4 +55,4 @@ class SimGo2Feed:
                 "origin": "sim-go2", "t": t, "wall": time.time(), "count": 0}, schema=EVENT_SCHEMA)
 
     def close(self) -> None:
-        self.rec.close()
+        self.live.defer(self.rec.close)

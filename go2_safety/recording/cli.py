@@ -68,8 +68,12 @@ def register(reg) -> None:
     p.add_argument("--recording", default="data/recordings/dodgeball_seed0.mcap")
     p.add_argument("--config", default=None, help="config YAML (default: configs/sim.yaml)")
     p.add_argument("--controller", default="mpc-dcbf")
-    p.add_argument("--passes", type=count(1, 100), default=4, help="timed passes over the recording after one warm-up pass [-]")
+    p.add_argument("--passes", type=count(2, 100), default=8,
+                   help="timed passes over the recording after one warm-up pass, alternately without and with a "
+                        "subscribed client (a multiple of 4 balances the on/off phases) [-]")
     p.add_argument("--block", type=count(1, 10_000), default=15, help="frames between turning the live view on and off [-]")
+    p.add_argument("--no-record", action="store_true",
+                   help="no MCAP file: the live view builds every message itself, on its publisher thread")
 
 
 def _config(path: str | None) -> Config:
@@ -197,7 +201,7 @@ def _bench_live(args: argparse.Namespace) -> int:
     if args.controller not in CONTROLLERS:
         raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {args.controller!r}")
     res = bench_liveview(experiment_config(args.config), args.recording, args.controller, args.passes,
-                         args.block)
+                         args.block, record=not args.no_record)
     print(json.dumps(res) if args.json else json.dumps(res, indent=2))
     return 0
 

@@ -20,7 +20,9 @@ such a file into an indexed one (:mod:`go2_safety.recording.recover`).
 ``live``: a :class:`go2_safety.liveview.LiveView` (or anything with ``advertise(spec)`` and
 ``offer(topic, data)``) gets every channel's schema record and every message's bytes as
 written to the file; with ``path=None`` nothing is written to disk and only the live view is
-fed. Why this writer and not the Foxglove SDK's: ``go2_safety/recording/README.md``.
+fed, and a message whose channel the live view does not want (``live.wants(topic)`` False: no
+client subscribes, or throttled) is not even built. Why this writer and not the Foxglove SDK's:
+``go2_safety/recording/README.md``.
 """
 
 from __future__ import annotations
@@ -118,8 +120,17 @@ class Recorder:
             self.live.advertise(ChannelSpec(topic, schema_name, sc_encoding, sc_data, encoding))
         return cid
 
+    def wants(self, topic: str) -> bool:
+        """False only without a file when the live view does not want ``topic`` now (nothing to build)."""
+        if self._writer is not None or topic not in self._channels:
+            return True
+        wants = getattr(self.live, "wants", None)
+        return wants is None or wants(topic)
+
     def write_protobuf(self, topic: str, stamp: float, message: Any) -> None:
         """Write any protobuf message; its full type name is the schema name."""
+        if not self.wants(topic):
+            return
         cls = type(message)
         cid = self._channel(topic, cls.DESCRIPTOR.full_name, MessageEncoding.Protobuf,
                             lambda: (SchemaEncoding.Protobuf, build_file_descriptor_set(cls).SerializeToString()))
@@ -127,6 +138,8 @@ class Recorder:
 
     def write_json(self, topic: str, stamp: float, obj: dict[str, Any], schema: str = m.GENERIC_JSON_SCHEMA) -> None:
         """Write a JSON object; ``schema`` names one of ``messages.JSON_SCHEMAS`` (checked) or the generic object schema."""
+        if not self.wants(topic):
+            return
         m.check_json(topic, schema, obj)
         body = m.JSON_SCHEMAS.get(schema, {"type": "object", "title": schema})
 
@@ -153,6 +166,8 @@ class Recorder:
     # --- typed helpers ---------------------------------------------------------------
     def write_image(self, topic: str, stamp: float, data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> None:
         """Compressed camera frame (jpeg/png/webp bytes, checked against ``fmt``) as foxglove.CompressedImage."""
+        if not self.wants(topic):
+            return
         ch = self._channels.get(topic)
         if ch is None or ch[1] == "foxglove.CompressedImage":  # else write_protobuf names the type clash
             m.check_image_bytes(topic, data, fmt)
@@ -160,24 +175,34 @@ class Recorder:
 
     def write_raw_image(self, topic: str, stamp: float, image: np.ndarray, frame_id: str = "camera") -> None:
         """Uncompressed uint8 image (mono8 / bgr8 / bgra8) as foxglove.RawImage."""
+        if not self.wants(topic):
+            return
         self.write_protobuf(topic, stamp, m.raw_image(stamp, image, frame_id))
 
     def write_pose(self, topic: str, stamp: float, x: float, y: float, yaw: float, frame_id: str = "world") -> None:
         """Planar pose (x, y [m], yaw [rad]) as foxglove.PoseInFrame."""
+        if not self.wants(topic):
+            return
         self.write_protobuf(topic, stamp, m.pose_in_frame(stamp, x, y, yaw, frame_id))
 
     def write_grid(self, topic: str, stamp: float, array: np.ndarray, origin: tuple[float, float], resolution: float,
                    field: str = "value", frame_id: str = "world") -> None:
         """2-D grid (rows, cols; row 0 = largest y), lower-left corner origin [m], cell size [m] as foxglove.Grid."""
+        if not self.wants(topic):
+            return
         self.write_protobuf(topic, stamp, m.grid(stamp, array, origin, resolution, field, frame_id))
 
     def write_scene(self, topic: str, stamp: float, items: Sequence[m.Sphere | m.Spheres | m.Box | m.Polyline],
                     frame_id: str = "world") -> None:
         """Spheres, boxes and polylines as one foxglove.SceneUpdate."""
+        if not self.wants(topic):
+            return
         self.write_protobuf(topic, stamp, m.scene_update(stamp, items, frame_id))
 
     def write_image_annotations(self, topic: str, stamp: float, items: Sequence[m.ImageCircle | m.ImageLine]) -> None:
         """Circles and line strips in image pixels as foxglove.ImageAnnotations (overlays in Foxglove's Image panel)."""
+        if not self.wants(topic):
+            return
         self.write_protobuf(topic, stamp, m.image_annotations(stamp, items))
 
     # --- lifetime --------------------------------------------------------------------
