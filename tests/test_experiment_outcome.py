@@ -1,34 +1,13 @@
-"""Ground-truth success geometry, against distances worked out by hand."""
+"""Ground-truth success test, against distances worked out by hand (the footprint's geometry: test_scene_footprint.py)."""
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import pytest
 
-from go2_safety.experiment.outcome import check_truth, distance_to_footprint, footprint_corners, region_margin
+from go2_safety.experiment.outcome import check_truth, region_margin
 from go2_safety.experiment.trial_log import TrialLog, aggregate
 
 L, W = 0.74, 0.37
-
-
-def test_corners_of_an_unrotated_body():
-    c = footprint_corners((1.0, 2.0, 0.0), L, W)
-    assert sorted(map(tuple, np.round(c, 6))) == sorted([(1.37, 2.185), (1.37, 1.815), (0.63, 1.815), (0.63, 2.185)])
-
-
-def test_distance_ahead_beside_and_diagonal():
-    pose = (0.0, 0.0, 0.0)
-    assert distance_to_footprint(pose, (1.0, 0.0), L, W) == pytest.approx(1.0 - 0.37)       # ahead of the nose
-    assert distance_to_footprint(pose, (0.0, 1.0), L, W) == pytest.approx(1.0 - 0.185)      # beside the flank
-    assert distance_to_footprint(pose, (0.37 + 0.3, 0.185 + 0.4), L, W) == pytest.approx(0.5)  # 3-4-5 off a corner
-    assert distance_to_footprint(pose, (0.1, 0.1), L, W) == 0.0                             # inside
-
-
-def test_distance_follows_the_yaw():
-    # Rotated by 90 deg the long axis points along +y: a point 1 m ahead in y is 1 - L/2 away.
-    assert distance_to_footprint((0.0, 0.0, math.pi / 2), (0.0, 1.0), L, W) == pytest.approx(1.0 - 0.37)
 
 
 def test_region_margin():

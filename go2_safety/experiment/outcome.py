@@ -2,7 +2,8 @@
 
 A trial succeeds when, by the simulator's ground truth (never the perceived h), the robot's
 physical footprint (an L x W rectangle at the robot's yaw, not the inflated planning
-footprint) never touches the ball and never leaves the rectangular safe region.
+footprint) never touches the ball and never leaves the rectangular safe region. The footprint's
+geometry is the simulated world's (:mod:`go2_safety.scene.footprint`).
 """
 
 from __future__ import annotations
@@ -10,35 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-
-def footprint_corners(pose: ArrayLike, length: float, width: float) -> NDArray[np.float64]:
-    """Corners of the body rectangle.
-
-    Args:
-        pose: (x, y, yaw) [m, m, rad].
-        length, width: body size L along the heading, W across [m].
-    Returns:
-        (4, 2) world corners [m].
-    """
-    x, y, yaw = (float(v) for v in np.asarray(pose, dtype=float)[:3])
-    c, s = np.cos(yaw), np.sin(yaw)
-    half = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]], dtype=float) * (0.5 * length, 0.5 * width)
-    rot = np.array([[c, -s], [s, c]])
-    return half @ rot.T + (x, y)
-
-
-def distance_to_footprint(pose: ArrayLike, point: ArrayLike, length: float, width: float) -> float:
-    """Euclidean distance from a world point to the body rectangle (0 inside) [m]."""
-    x, y, yaw = (float(v) for v in np.asarray(pose, dtype=float)[:3])
-    px, py = (float(v) for v in np.asarray(point, dtype=float)[:2])
-    c, s = np.cos(yaw), np.sin(yaw)
-    dx, dy = px - x, py - y
-    bx, by = c * dx + s * dy, -s * dx + c * dy  # point in the body frame
-    ex = max(abs(bx) - 0.5 * length, 0.0)
-    ey = max(abs(by) - 0.5 * width, 0.0)
-    return float(np.hypot(ex, ey))
+from go2_safety.scene.footprint import footprint_clearance, footprint_corners
 
 
 def region_margin(pose: ArrayLike, length: float, width: float, region: ArrayLike) -> float:
@@ -54,7 +29,7 @@ class TruthCheck:
     """One time step of the ground-truth safety check."""
 
     t: float
-    ball_clearance: float   # body-to-ball-surface distance [m]; <= 0 is a collision
+    ball_clearance: float   # signed body-to-ball-surface distance [m]; <= 0 is a collision
     region_margin: float    # body-to-wall distance [m]; < 0 is outside the safe region
 
     @property
@@ -65,5 +40,5 @@ class TruthCheck:
 def check_truth(t: float, robot_pose: ArrayLike, ball_xy: ArrayLike | None, ball_radius: float,
                 length: float, width: float, region: ArrayLike) -> TruthCheck:
     """Evaluate one step: ``ball_xy`` None means no ball in the arena (infinite clearance)."""
-    clearance = np.inf if ball_xy is None else distance_to_footprint(robot_pose, ball_xy, length, width) - ball_radius
+    clearance = np.inf if ball_xy is None else footprint_clearance(ball_xy, ball_radius, robot_pose, length, width)
     return TruthCheck(float(t), float(clearance), region_margin(robot_pose, length, width, region))

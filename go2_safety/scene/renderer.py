@@ -27,6 +27,7 @@ import numpy as np
 
 from go2_safety.errors import InputError
 from go2_safety.scene.camera import OverheadCamera
+from go2_safety.scene.footprint import footprint_corners
 from go2_safety.scene.scenario import ScenarioConfig
 from go2_safety.scene import variations as var
 from go2_safety.scene.world import WorldState
@@ -118,10 +119,8 @@ class RenderedFrame:
 
 
 def _box_corners(cx: float, cy: float, yaw: float, length: float, width: float, z0: float, z1: float) -> np.ndarray:
-    """Corners (8, 3) [m] of a yawed box: first the 4 bottom, then the 4 top (same order)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    local = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5]]) * [length, width]
-    xy = local @ np.array([[c, s], [-s, c]]) + [cx, cy]
+    """Corners (8, 3) [m] of a yawed box on a footprint: first the 4 bottom, then the 4 top (same order)."""
+    xy = footprint_corners((cx, cy, yaw), length, width)
     return np.vstack([np.column_stack([xy, np.full(4, z0)]), np.column_stack([xy, np.full(4, z1)])])
 
 
@@ -227,9 +226,7 @@ class SceneRenderer:
                 var.darken(img, self.camera, [poly], rc.shadows)
         for d in rc.distractors:
             if d.kind == "mat":
-                c, s = math.cos(d.yaw), math.sin(d.yaw)
-                local = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5]]) * d.size
-                xy = local @ np.array([[c, s], [-s, c]]) + d.centre
+                xy = footprint_corners((*d.centre, d.yaw), *d.size)
                 px = self.camera.project(np.column_stack([xy, np.zeros(4)]), distort=False)
                 u, v = np.clip(np.round(px.mean(axis=0)).astype(int), 0, [self.camera.width - 1, self.camera.height - 1])
                 colour = tuple(float(k) * float(self._gain[v, u]) for k in d.colour_bgr)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from go2_safety.errors import InputError
+from go2_safety.scene.footprint import footprint_clearance
 from go2_safety.scene.scenario import ScenarioConfig
 
 
@@ -65,17 +66,6 @@ def ramp_geometry(sc: ScenarioConfig) -> tuple[np.ndarray, np.ndarray, np.ndarra
     floor_start = np.array([foot[0] + d2[0] * ahead, foot[1] + d2[1] * ahead, r])
     release = floor_start - down * sc.release_distance
     return release, down, floor_start
-
-
-def footprint_clearance(point_xy: np.ndarray, radius: float, pose: np.ndarray, length: float, width: float) -> float:
-    """Distance from a disk (centre point_xy (2,), radius [m]) to a rectangle at pose (x, y, yaw) [m]."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    dx, dy = point_xy[0] - pose[0], point_xy[1] - pose[1]
-    lx, ly = c * dx + s * dy, -s * dx + c * dy
-    qx, qy = abs(lx) - 0.5 * length, abs(ly) - 0.5 * width
-    outside = math.hypot(max(qx, 0.0), max(qy, 0.0))
-    inside = min(max(qx, qy), 0.0)
-    return outside + inside - radius
 
 
 class World:
