@@ -21,7 +21,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -38,73 +37,12 @@ from perception.segmentation import Segmenter
 from perception.segmentation.blobs import Blob, RefinedBlob, extract_blobs, refine_blobs
 from perception.tracking import Track, associate
 from perception.velocity import ConstantVelocityKF, FlowVelocity
+from perception.wire import PerceptionResult
 from poisson_h import GridGeometry
 
 log = logging.getLogger(__name__)
 
 STAGES = ("decode", "segment", "grid", "flow")
-
-
-@dataclass(frozen=True)
-class PerceptionResult:
-    """Output of one :meth:`PerceptionPipeline.step`.
-
-    Attributes:
-        stamp: frame time [s].
-        ok: the frame was processed and is on time (fresh estimates).
-        gap: frames are missing before this one, or this one is unusable or stale.
-        status: frame status (``ok``, ``dropped``, ``stale``, ``undecodable``,
-            ``wrong_size``, ``out_of_order``).
-        detail: what was wrong, one line ("" when ok).
-        dropped_frames: frames estimated missing before this one [-].
-        age_s: time since the last processed frame's stamp [s] (0 when ok).
-        static_occupancy: bool (rows, cols) walls, arena border, ramp.
-        dynamic_layers: bool (rows, cols) per obstacle, not buffered.
-        track_ids: (n,) int stable obstacle ids.
-        centroids: (n, 2) obstacle floor positions [m] (at ``perception.obstacle_height``).
-        velocities_flow: (n, 2) low-passed flow velocities [m/s] (0 where not yet valid).
-        flow_valid: (n,) bool, a flow velocity has been measured.
-        velocities_kf: (n, 2) Kalman-filter velocities [m/s].
-        image_coverage: uint8 (h, w) obstacle coverage (255 = covered) at the working
-            resolution, or None for an unusable frame.
-        timings_ms: per-stage wall time [ms]: decode, segment, grid, flow, total.
-    """
-
-    stamp: float
-    ok: bool
-    gap: bool
-    status: str
-    detail: str
-    dropped_frames: int
-    age_s: float
-    static_occupancy: NDArray[np.bool_]
-    dynamic_layers: list[NDArray[np.bool_]]
-    track_ids: NDArray[np.int64]
-    centroids: NDArray[np.float64]
-    velocities_flow: NDArray[np.float64]
-    flow_valid: NDArray[np.bool_]
-    velocities_kf: NDArray[np.float64]
-    image_coverage: NDArray[np.uint8] | None
-    timings_ms: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def image_mask(self) -> NDArray[np.bool_] | None:
-        """bool (h, w) obstacle pixels (coverage >= 1/2) at the working resolution."""
-        return None if self.image_coverage is None else self.image_coverage >= 128
-
-    def full_resolution_mask(self, width: int, height: int) -> NDArray[np.bool_] | None:
-        """bool (height, width) obstacle pixels: the coverage upsampled bilinearly, >= 1/2."""
-        if self.image_coverage is None:
-            return None
-        return cv2.resize(self.image_coverage, (width, height), interpolation=cv2.INTER_LINEAR) >= 128
-
-    @property
-    def occupancy(self) -> NDArray[np.bool_]:
-        """bool (rows, cols): static layer or any dynamic layer."""
-        occ = self.static_occupancy.copy()
-        for layer in self.dynamic_layers:
-            occ |= layer
-        return occ
 
 
 def _read_image(path: str, monitor: FrameMonitor, what: str) -> NDArray[np.uint8]:

@@ -1,127 +1,65 @@
 """The pipeline split across processes, linked by Zenoh key expressions.
 
 * :class:`PerceptionNode` (e.g. on the camera workstation): frames -> PerceptionResult,
-  published on ``<prefix>/perception`` in the compact wire form below.
+  published on ``<prefix>/perception`` in the compact wire form of :mod:`perception.wire`.
 * :class:`PlannerNode` (on the robot's computer): subscribes to it, runs the same
   :class:`~go2_safety.experiment.pipeline.PlanningStage` as the in-process pipeline, and
   hands the command to a :class:`bridge.Go2Link`.
 
-Wire form of a perception message (little-endian): ``uint32 n`` then ``n`` bytes of UTF-8
-JSON (stamp, status, centroids, velocities, grid shape, timings, sent), then the static layer
-and each dynamic layer as ``numpy.packbits`` of the (rows, cols) boolean grid, row-major. The
-capture stamp and the publish time (``sent``) travel on the perception host's monotonic clock;
-the planner node maps both to its own monotonic clock through the offset measured from
-``sent`` (:class:`perception.sources.clock.OffsetEstimator`), so its staleness checks hold
-across hosts without synchronised clocks.
+The message is :class:`perception.wire.PerceptionResult` in the wire form of
+:mod:`perception.wire` (the planner node decodes the same type the in-process pipeline
+passes on). The capture stamp and the publish time (``sent``) travel on the perception
+host's monotonic clock; the planner node maps both to its own monotonic clock through the
+offset measured from ``sent`` (:class:`perception.sources.clock.OffsetEstimator`), so its
+staleness checks hold across hosts without synchronised clocks.
 """
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import logging
-import struct
 import threading
-from dataclasses import dataclass, field
-
-import numpy as np
-from numpy.typing import NDArray
+import time
+from collections.abc import Callable
 
 from go2_safety.config import Config
 from go2_safety.errors import InputError
 from go2_safety.experiment.pipeline import CommandMsg, PerceptionStage, PlanningStage
+from perception.sources.clock import OffsetEstimator
+from perception.wire import PerceptionResult, decode_perception, encode_perception
 
 log = logging.getLogger(__name__)
 
 DEFAULT_PREFIX = "go2_safety"
 
 
-@dataclass(frozen=True)
-class PerceptionMsg:
-    """The part of a PerceptionResult the planner node needs (decoded from the wire)."""
-
-    stamp: float
-    ok: bool
-    gap: bool
-    status: str
-    detail: str
-    static_occupancy: NDArray[np.bool_]
-    dynamic_layers: list[NDArray[np.bool_]]
-    centroids: NDArray[np.float64]
-    velocities_flow: NDArray[np.float64]
-    flow_valid: NDArray[np.bool_]
-    velocities_kf: NDArray[np.float64]
-    timings_ms: dict[str, float] = field(default_factory=dict)
-    sent: float | None = None
-
-
-def encode_perception(p, sent: float | None = None) -> bytes:
-    """PerceptionResult (or PerceptionMsg) -> bytes (see the module docstring)."""
-    static = np.asarray(p.static_occupancy, dtype=bool)
-    head = {
-        "stamp": float(p.stamp), "ok": bool(p.ok), "gap": bool(p.gap), "status": str(p.status),
-        "detail": str(p.detail), "shape": list(static.shape), "layers": len(p.dynamic_layers),
-        "centroids": np.asarray(p.centroids, float).reshape(-1, 2).tolist(),
-        "velocities_flow": np.asarray(p.velocities_flow, float).reshape(-1, 2).tolist(),
-        "flow_valid": np.asarray(p.flow_valid, bool).reshape(-1).tolist(),
-        "velocities_kf": np.asarray(p.velocities_kf, float).reshape(-1, 2).tolist(),
-        "timings_ms": {k: float(v) for k, v in p.timings_ms.items()},
-    }
-    if sent is not None:
-        head["sent"] = float(sent)
-    body = json.dumps(head).encode()
-    grids = [np.packbits(static, axis=None)] + [np.packbits(np.asarray(g, bool), axis=None) for g in p.dynamic_layers]
-    return struct.pack("<I", len(body)) + body + b"".join(g.tobytes() for g in grids)
-
-
-def decode_perception(data: bytes) -> PerceptionMsg:
-    """bytes -> PerceptionMsg; a malformed message raises InputError."""
-    try:
-        (n,) = struct.unpack_from("<I", data, 0)
-        head = json.loads(bytes(data[4:4 + n]))
-        rows, cols = (int(v) for v in head["shape"])
-        size = (rows * cols + 7) // 8
-        off = 4 + n
-        count = 1 + int(head["layers"])
-        if len(data) != off + count * size:
-            raise ValueError(f"expected {off + count * size} bytes, got {len(data)}")
-        buf = np.frombuffer(data, dtype=np.uint8, offset=off)
-        grids = [np.unpackbits(buf[i * size:(i + 1) * size])[: rows * cols].reshape(rows, cols).astype(bool)
-                 for i in range(count)]
-        return PerceptionMsg(
-            stamp=float(head["stamp"]), ok=bool(head["ok"]), gap=bool(head["gap"]), status=str(head["status"]),
-            detail=str(head["detail"]), static_occupancy=grids[0], dynamic_layers=grids[1:],
-            centroids=np.asarray(head["centroids"], float).reshape(-1, 2),
-            velocities_flow=np.asarray(head["velocities_flow"], float).reshape(-1, 2),
-            flow_valid=np.asarray(head["flow_valid"], bool).reshape(-1),
-            velocities_kf=np.asarray(head["velocities_kf"], float).reshape(-1, 2),
-            timings_ms=dict(head["timings_ms"]),
-            sent=float(head["sent"]) if head.get("sent") is not None else None,
-        )
-    except (struct.error, ValueError, KeyError, TypeError) as err:
-        raise InputError(f"malformed perception message ({len(data)} bytes): {err}") from None
-
-
 class PerceptionNode:
-    """Frames in, perception messages out on ``<prefix>/perception``."""
+    """Frames in, perception messages out on ``<prefix>/perception``.
 
-    def __init__(self, config: Config, session, prefix: str = DEFAULT_PREFIX) -> None:
+    ``monotonic``: this host's clock for the publish time ``sent`` [s] (default ``time.monotonic``).
+    """
+
+    def __init__(self, config: Config, session, prefix: str = DEFAULT_PREFIX,
+                 monotonic: Callable[[], float] = time.monotonic) -> None:
         self.stage = PerceptionStage(config)
         self.key = f"{prefix}/perception"
         self.pub = session.declare_publisher(self.key)
+        self._monotonic = monotonic
 
-    def step(self, stamp: float, image, robot_pose, received: float | None = None):
-        import time
-
+    def step(self, stamp: float, image, robot_pose, received: float | None = None) -> PerceptionResult:
         p = self.stage.step(stamp, image, robot_pose, received)
-        self.pub.put(encode_perception(p, sent=time.monotonic()))
+        self.pub.put(encode_perception(p, sent=self._monotonic()))
         return p
 
 
 class PlannerNode:
-    """Perception messages in (subscriber thread), commands out to a Go2Link at each :meth:`step`."""
+    """Perception messages in (subscriber thread), commands out to a Go2Link at each :meth:`step`.
+
+    ``monotonic``: this host's clock for the receipt time of each message [s] (default ``time.monotonic``).
+    """
 
     def __init__(self, config: Config, session, link, controller: str | None = None,
-                 prefix: str = DEFAULT_PREFIX, pose=None) -> None:
+                 prefix: str = DEFAULT_PREFIX, pose=None, monotonic: Callable[[], float] = time.monotonic) -> None:
         self.stage = PlanningStage(config, controller)
         self.link = link
         # a go2_safety.pose.runtime.LivePose (run_planner_node); None: the robot state's pose as is,
@@ -130,25 +68,21 @@ class PlannerNode:
         self.malformed = 0
         self.received = 0
         self._cond = threading.Condition()
-        self._latest: PerceptionMsg | None = None
-        from perception.sources.clock import OffsetEstimator
-
+        self._latest: PerceptionResult | None = None
+        self._monotonic = monotonic
         self.clock = OffsetEstimator()
         self._sub = session.declare_subscriber(f"{prefix}/perception", self._on_sample)
 
     def _on_sample(self, sample) -> None:
         try:
-            msg = decode_perception(sample.payload.to_bytes())
+            msg, sent = decode_perception(sample.payload.to_bytes())
         except InputError as err:
             self.malformed += 1
             log.warning("planner node: %s (ignored)", err)
             return
-        if msg.sent is not None:  # the perception host's clock -> ours
-            import dataclasses
-            import time
-
-            local_sent = self.clock.update(msg.sent, time.monotonic())
-            msg = dataclasses.replace(msg, stamp=msg.stamp + (local_sent - msg.sent))
+        if sent is not None:  # the perception host's clock -> ours
+            local_sent = self.clock.update(sent, self._monotonic())
+            msg = dataclasses.replace(msg, stamp=msg.stamp + (local_sent - sent))
         with self._cond:
             self._latest = msg
             self.received += 1
@@ -201,8 +135,6 @@ class _StateWatcher:
 
 def run_perception_node(config: Config, prefix: str = DEFAULT_PREFIX, duration_s: float | None = None) -> int:
     """Frames from ``camera.source`` -> ``<prefix>/perception`` until the source ends or ``duration_s``."""
-    import time
-
     from bridge.transport import open_session, resolve_keys, session_config
     from perception.sources import open_source
 
@@ -253,8 +185,6 @@ def run_planner_node(config: Config, controller: str | None = None, prefix: str 
     """``<prefix>/perception`` -> planner -> the guard (``go2-safety guard``: streaming, watchdog)
     until Ctrl-C / ``duration_s``. Between perception messages the last command is sent again
     every 10 ms (the planner's heartbeat)."""
-    import time
-
     from bridge.guard_client import GuardClient
     from bridge.transport import open_session, session_config
 

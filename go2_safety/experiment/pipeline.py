@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from go2_safety.config import Config
 from go2_safety.config.controller import CONTROLLER_KINDS
 from go2_safety.errors import Go2SafetyError, InputError
+from perception.wire import ObstacleLayers
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ class SafetyStage:
         self.geometry = GridGeometry.from_arena(config.arena)
         self.builder = SafetyFieldBuilder(self.geometry, config.footprint, config.poisson)
 
-    def velocities(self, p) -> NDArray[np.float64]:
+    def velocities(self, p: ObstacleLayers) -> NDArray[np.float64]:
         """(n, 2) obstacle velocities [m/s]: flow where measured, else the Kalman filter's."""
         kf = np.asarray(p.velocities_kf, dtype=float).reshape(-1, 2)
         if self.velocity_source == "kf":
@@ -97,7 +98,7 @@ class SafetyStage:
         valid = np.asarray(p.flow_valid, dtype=bool).reshape(-1)
         return np.where(valid[:, None], flow, kf)
 
-    def step(self, p, yaw: float | None = None):
+    def step(self, p: ObstacleLayers, yaw: float | None = None):
         """Layers with no cell on the grid (tracks that left the arena) are skipped.
 
         ``yaw``: the robot's current yaw [rad], for a footprint with ``yaw_conservative: false``.
@@ -180,8 +181,8 @@ class PlanningStage:
         self.field = None            # newest SafetyField
         self.field_stamp = -np.inf   # its capture stamp [s]
 
-    def step(self, p, robot_pose, now: float, timings: dict[str, float] | None = None) -> CommandMsg:
-        """``p``: a PerceptionResult (or its decoded wire form); ``robot_pose`` (x, y, yaw); ``now`` [s]."""
+    def step(self, p: ObstacleLayers, robot_pose, now: float, timings: dict[str, float] | None = None) -> CommandMsg:
+        """``p``: a PerceptionResult (in-process, or decoded by the planner node); ``robot_pose`` (x, y, yaw); ``now`` [s]."""
         wall0 = time.perf_counter()
         timings = {} if timings is None else timings
         stamp = float(p.stamp)
