@@ -54,6 +54,17 @@ def test_truth_check_and_log_summary():
     assert agg["success_rate"] == 0.5 and agg["failures"] == {"collision": 1}
 
 
+def test_min_h_ignores_steps_without_a_command():
+    """Before the first command the log holds h = NaN (no field yet): min_h is over the rest."""
+    region = (0.0, 0.0, 3.5, 3.5)
+    log = TrialLog("mpc-dcbf", 0)
+    for k, h in enumerate([float("nan"), 0.4, 0.25]):
+        truth = check_truth(0.1 * k, (1.75, 2.75, 0.0), None, 0.11, L, W, region)
+        log.append(t=0.1 * k, robot=(1.75, 2.75, 0.0), ball=None, h=h, command=(0.0, 0.0), status="solved",
+                   solve_ms=0.2, latency_ms=5.0, truth=truth)
+    assert log.summary()["min_h"] == pytest.approx(0.25)
+
+
 def test_every_failure_kind_is_reported_with_its_time():
     """A planner failure (zero command) at 0.1 s, then the ball: both kinds, each at its first time;
     a solver failure before release (t < 0) does not count."""

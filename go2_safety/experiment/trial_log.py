@@ -90,6 +90,8 @@ class TrialLog:
             comp = np.zeros(1)
         perr = np.asarray(self.pose_error, dtype=float)
         perr = perr[np.isfinite(perr)]
+        h = np.asarray(self.h, dtype=float)
+        h = h[np.isfinite(h)]  # NaN: no command (and so no h) yet at that step
         return {
             "controller": self.controller,
             "seed": self.seed,
@@ -98,7 +100,7 @@ class TrialLog:
             "failure_t": self.failure_t,
             # every failure kind of this trial with the time it first happened [s since release]
             "failure_kinds": self.failure_kinds(),
-            "min_h": float(np.min(self.h)) if self.h else None,
+            "min_h": float(h.min()) if h.size else None,
             "min_clearance_m": float(np.min(self.clearance)) if self.clearance else None,
             "min_wall_margin_m": float(np.min(self.margin)) if self.margin else None,
             "t_first_avoid_s": float(t[moving[0]]) if moving.size else None,
