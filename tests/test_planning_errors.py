@@ -9,6 +9,7 @@ import pytest
 from go2_safety.config import ControllerConfig, load_config
 from go2_safety.errors import InputError
 from go2_safety.planning import make_planner
+from go2_safety.planning.cbf_closed_form import ClosedFormCBF
 from go2_safety.planning.constraints import HalfSpace, MovingDisk
 from go2_safety.planning.dcbf_filter import DCBFFilter
 from go2_safety.planning.dynamics import DoubleIntegrator, SingleIntegrator, Unicycle
@@ -65,6 +66,22 @@ def test_bad_step_inputs_are_named(planner_cls):
         pl.step(np.zeros(2), 0.0, object(), np.zeros(2))
     with pytest.raises(InputError, match="goal"):
         pl.step(np.zeros(2), 0.0, h, np.zeros(3))
+
+
+class NaNRate(HalfSpace):
+    """A half-plane whose dh/dt is NaN: a broken field the filters must refuse, not command from."""
+
+    def time_derivative(self, p, t=0.0):
+        return np.full(len(p), np.nan)
+
+
+@pytest.mark.parametrize("planner_cls", [DCBFFilter, ClosedFormCBF])
+def test_the_filters_name_a_bad_time_or_rate(planner_cls):
+    pl = planner_cls(_spec())
+    with pytest.raises(InputError, match="time t must be finite"):
+        pl.step(np.zeros(2), float("inf"), HalfSpace([1.0, 0.0], 1.0), np.zeros(2))
+    with pytest.raises(InputError, match="NaNRate.time_derivative must return a finite"):
+        pl.step(np.zeros(2), 0.0, NaNRate([1.0, 0.0], 1.0), np.zeros(2))
 
 
 def test_infeasible_start_reports_slack_and_the_least_violating_input():

@@ -25,8 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from go2_safety.errors import InputError
-from go2_safety.planning.constraints import as_list, query
-from go2_safety.planning.problem import MPCSpec, Planner, PlanResult
+from go2_safety.planning.constraints import as_list, query, query_rate
+from go2_safety.planning.problem import MPCSpec, Planner, PlanResult, check_time
 
 _GRAD_EPS = 1e-9  #: [1/m^2 of |grad h|^2] below this h is flat: no correction direction
 
@@ -73,13 +73,11 @@ class ClosedFormCBF(Planner):
         p = mdl.check_state(x)
         hs = as_list(h, s.num_h)
         g = s.goal_state(goal)
-        s.times(float(t))
+        t = check_time(t)
         vals = []
         for f in hs:
-            val, grad = query(f, p[None], float(t))
-            hdot = np.asarray(f.time_derivative(p[None], float(t)), dtype=np.float64).reshape(-1)
-            if hdot.shape != (1,) or not np.isfinite(hdot[0]):
-                raise InputError(f"{type(f).__name__}.time_derivative must return a finite (M,) array")
+            val, grad = query(f, p[None], t)
+            hdot = query_rate(f, p[None], t)
             vals.append((float(val[0]), grad[0], float(hdot[0])))
         hv, gv, dv = min(vals, key=lambda e: e[0])
         v = self.kp * (g - p)

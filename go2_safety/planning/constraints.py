@@ -148,3 +148,11 @@ def query(h: SafetyFunction, points: Array, t: ArrayLike, gradient: bool = True)
     if not np.all(np.isfinite(grad)):
         raise InputError(f"{type(h).__name__}.gradient returned NaN/inf")
     return val, grad
+
+
+def query_rate(h: SafetyFunction, points: Array, t: ArrayLike) -> Array:
+    """dh/dt at points (M, d) and times (M,) or scalar: shape (M,) [h per s], shape and finiteness checked."""
+    hdot = np.asarray(h.time_derivative(points, t), dtype=np.float64).reshape(-1)
+    if hdot.shape != (points.shape[0],) or not np.all(np.isfinite(hdot)):
+        raise InputError(f"{type(h).__name__}.time_derivative must return a finite (M,) array")
+    return hdot

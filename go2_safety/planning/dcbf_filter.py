@@ -18,9 +18,9 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 from go2_safety.errors import InputError
-from go2_safety.planning.constraints import as_list, query
+from go2_safety.planning.constraints import as_list, query, query_rate
 from go2_safety.planning.dynamics import Dynamics, SingleIntegrator
-from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult
+from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult, check_time
 
 INF = 1e30
 
@@ -93,7 +93,7 @@ class DCBFFilter(Planner):
         xk = mdl.check_state(x)
         hs = as_list(h, s.num_h)
         g_pos = s.goal_state(goal)[list(mdl.position_index)]
-        s.times(float(t))
+        t = check_time(t)
         m, nh = mdl.m, s.num_h
         u_nom = np.asarray(self.nominal(xk, g_pos, mdl), dtype=np.float64)
         pk = mdl.position(xk)[None]
@@ -103,10 +103,8 @@ class DCBFFilter(Planner):
         hv = np.empty(nh)
         G = np.empty((nh, m))
         for j, f in enumerate(hs):
-            val, grad = query(f, pk, float(t))
-            hdot = np.asarray(f.time_derivative(pk, float(t)), dtype=np.float64).reshape(-1)
-            if hdot.shape != (1,) or not np.isfinite(hdot[0]):
-                raise InputError(f"{type(f).__name__}.time_derivative must return a finite (M,) array")
+            val, grad = query(f, pk, t)
+            hdot = query_rate(f, pk, t)
             hv[j] = val[0]
             G[j] = grad[0] @ Bp
             offset = mdl.position(pred) - Bp @ u_nom - pk[0]

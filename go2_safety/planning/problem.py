@@ -113,9 +113,15 @@ class MPCSpec:
 
     def times(self, t: float) -> Array:
         """Times at which plan steps 0..N read h: t + i dt, shape (N+1,) [s]."""
-        if not math.isfinite(t):
-            raise InputError(f"time t must be finite seconds, got {t!r}")
-        return t + self.model.dt * np.arange(self.horizon + 1)
+        return check_time(t) + self.model.dt * np.arange(self.horizon + 1)
+
+
+def check_time(t: float) -> float:
+    """A planner step's time t [s] as a float; InputError unless it is finite."""
+    t = float(t)
+    if not math.isfinite(t):
+        raise InputError(f"time t must be finite seconds, got {t!r}")
+    return t
 
 
 def stage_costs(spec: MPCSpec, xs: Array, us: Array, goal: ArrayLike, u_prev: ArrayLike | None = None) -> Array:
