@@ -24,7 +24,7 @@ camera:
   fps: 60.0                   # [1/s]
 
 perception:                   # the dodgeball scene (configs/scenarios/dodgeball.yaml); for another
-                              # scenario perception.simscene.configure_for_scenario derives these
+                              # scenario go2_safety.scene.configure_for_scenario derives these
   segmenter: prompt           # prompt | background | cnn
   decode_scale: 2             # work at 320 x 240 (JPEG decoded directly at half size)
   positive_prompts: [[312.1, 447.9]]   # the ball held on the ramp in the first frame [px]

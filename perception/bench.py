@@ -21,10 +21,9 @@ import numpy as np
 
 from go2_safety.config import Config
 from go2_safety.errors import ConfigError
-from go2_safety.recording import pose_to_xyyaw, read_messages
-from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer
+from go2_safety.recording import open_recording, pose_to_xyyaw, read_messages
+from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, configure_for_scenario
 from perception.pipeline import STAGES, PerceptionPipeline
-from perception.simscene import configure_for_scenario
 from perception.sources.mcap import McapSource
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "recordings" / "dodgeball_seed0.mcap"
@@ -36,7 +35,7 @@ def load_frames(path: Path) -> list[tuple[float, bytes, tuple[float, float, floa
     if not path.is_file():
         raise ConfigError(f"{path}: no such recording (regenerate the shipped ones with `python data/make_recordings.py`)")
     poses = {round(m.stamp, 6): pose_to_xyyaw(m.message) for m in read_messages(path, "/robot/pose")}
-    src = McapSource(str(path))
+    src = McapSource(open_recording(path))
     try:
         return [(f.stamp, bytes(f.payload), poses.get(round(f.stamp, 6))) for f in src]
     finally:

@@ -86,13 +86,16 @@ def _perceive(args: argparse.Namespace) -> int:
 
     from go2_safety.config import load_config
     from perception.pipeline import PerceptionPipeline
+    from go2_safety.recording import open_camera_recording
+    from go2_safety.scene import calibrated_camera_config
+    from perception.geometry import CameraModel
     from perception.sources import open_source
 
     cfg = load_config(args.config)
     if args.uri:
         cfg = cfg.replace(camera=cfg.camera.replace(uri=args.uri))
-    pipe = PerceptionPipeline(cfg)
-    src = open_source(cfg)
+    pipe = PerceptionPipeline(cfg, camera=CameraModel.from_config(calibrated_camera_config(cfg.camera)))
+    src = open_source(cfg, open_camera_recording(cfg.camera))
     statuses: Counter[str] = Counter()
     totals, obstacles, last = [], 0, None
     try:

@@ -137,11 +137,12 @@ class CameraModel:
 
     @classmethod
     def from_config(cls, cam: CameraConfig) -> "CameraModel":
-        """Build from ``camera``: its homography, else a fit to its floor_points, else (for
-        ``source: sim`` only) the exact homography of the simulated camera.
+        """Build from ``camera``: its homography, else a fit to its floor_points.
 
         The camera centre comes from the homography when intrinsics are known, else from
-        ``mount_xy`` / ``mount_height``.
+        ``mount_xy`` / ``mount_height``. A simulated camera is calibrated like any other: the
+        simulator fills in its exact homography and intrinsics
+        (``go2_safety.scene.calibrated_camera_config``).
         """
         intrinsics = cam.intrinsics
         if cam.homography is not None:
@@ -151,15 +152,12 @@ class CameraModel:
             fl = np.array([p.floor for p in cam.floor_points], dtype=np.float64)
             model = cls(np.eye(3), intrinsics, cam.distortion)
             h = fit_homography(model.undistort(px), fl).homography
-        elif cam.source == "sim":
-            from go2_safety.scene.camera import OverheadCamera, default_intrinsics
-
-            h = OverheadCamera.from_config(cam).pixel_to_plane_homography(0.0)
-            intrinsics = intrinsics or default_intrinsics(cam.width, cam.height)
         else:
+            sim = (" (camera.source sim: go2_safety.scene.calibrated_camera_config(cfg.camera) gives the "
+                   "simulated camera's calibration)") if cam.source == "sim" else ""
             raise ConfigError(
                 "camera: neither homography nor floor_points is set; run `go2-safety calibrate IMAGE "
-                "--points ...` (or --aruco ...) and use the config it writes"
+                f"--points ...` (or --aruco ...) and use the config it writes{sim}"
             )
         centre = None if intrinsics is not None else (*cam.mount_xy, cam.mount_height)
         return cls(h, intrinsics, cam.distortion, centre)

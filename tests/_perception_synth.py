@@ -115,12 +115,12 @@ def scene_config(segmenter="prompt", speed=3.0, robot_pose=(0.7, 2.9, 0.3), head
     """(Config, ScenarioConfig, OverheadCamera, SceneRenderer, World) of a dodgeball run.
 
     The robot stands off the ball's path (so the ball is never hidden by the robot mask);
-    prompts and the ramp polygon come from perception.simscene. ``render`` overrides fields
+    prompts and the ramp polygon come from go2_safety.scene.operator. ``render`` overrides fields
     of the scenario's render settings (exposure, noise).
     """
     from go2_safety.config import Config
     from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World
-    from perception.simscene import configure_for_scenario
+    from go2_safety.scene.operator import configure_for_scenario
 
     sc = short_ramp_scenario(speed, robot_start=tuple(robot_pose[:2]), robot_yaw=robot_pose[2])
     if heading is not None:

@@ -14,7 +14,7 @@ from bridge.requests import Api, parse_move
 from go2_safety.config import load_config
 from go2_safety.experiment.dodgeball import loopback_endpoint
 from go2_safety.experiment.live import confirm, run_live
-from go2_safety.recording import RecordingReader
+from go2_safety.recording import RecordingReader, open_recording
 from _foxglove_images import assert_images_open_in_foxglove
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,7 +70,7 @@ def test_dry_run_streams_moves_then_stop_move_and_records(tmp_path):
     # The pipeline's first step compiles its kernels (seconds); run warms up before it arms the
     # guard, and the shipped recording is only 3 s long: compile once here.
     warm = Pipeline(replay_config(cfg, RecordingReader(SHIPPED), "/camera/image"))
-    for k, raw in zip(range(2), McapSource(str(SHIPPED))):
+    for k, raw in zip(range(2), McapSource(open_recording(SHIPPED))):
         warm.step(k / 60, raw.payload, (1.75, 2.75, 0.0))
     seen: list[tuple[int, tuple | None]] = []
     lock = threading.Lock()

@@ -33,7 +33,7 @@ from bridge.requests import Api, parse_move
 from go2_safety.config import load_config
 from go2_safety.experiment.live import run_live
 from go2_safety.experiment.replay import replay_config
-from go2_safety.recording import Recorder, RecordingReader
+from go2_safety.recording import Recorder, RecordingReader, open_recording
 from perception.sources.mcap import McapSource
 from perception.sources.zenoh import encode_compressed_image
 
@@ -47,7 +47,7 @@ SLACK_S = 0.1  # the frame being processed when the camera dies, the loop's poll
 @pytest.fixture(scope="module")
 def frames() -> list[bytes]:
     out = []
-    for raw in McapSource(str(SHIPPED)):
+    for raw in McapSource(open_recording(SHIPPED)):
         out.append(bytes(raw.payload))
         if len(out) == N_FRAMES:
             break

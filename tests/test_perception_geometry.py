@@ -169,3 +169,25 @@ def test_calibrate_cli_with_points_and_its_errors(cam, tmp_path, capsys):
     assert "U,V,X,Y" in capsys.readouterr().err
     assert main(["calibrate", str(image), "--points", *pts[:3], "--config", str(base), "--force"]) == 2
     assert ">= 5" in capsys.readouterr().err
+
+
+def test_a_simulated_camera_reaches_perception_as_an_ordinary_calibrated_one():
+    """Perception has no simulator branch: an uncalibrated ``source: sim`` camera is refused with the fix,
+    and the calibration the simulator hands over maps its own projections back onto the floor."""
+    from go2_safety.config import Config
+    from go2_safety.errors import ConfigError
+    from go2_safety.scene import OverheadCamera, calibrated_camera_config
+
+    cam_cfg = Config.model_validate({"camera": {"source": "sim", "mount_xy": (1.6, 2.0), "mount_height": 3.0}}).camera
+    with pytest.raises(ConfigError, match="calibrated_camera_config"):
+        CameraModel.from_config(cam_cfg)
+    calibrated = calibrated_camera_config(cam_cfg)
+    assert calibrated.homography is not None and calibrated.intrinsics is not None and calibrated.source == "sim"
+    assert calibrated_camera_config(calibrated) is calibrated  # already calibrated: unchanged
+    model = CameraModel.from_config(calibrated)
+    sim = OverheadCamera.from_config(cam_cfg)
+    floor = np.array([[x, y, 0.0] for x in np.linspace(0.2, 3.4, 5) for y in np.linspace(0.2, 3.4, 5)])
+    np.testing.assert_allclose(model.pixel_to_floor(sim.project(floor)), floor[:, :2], atol=1e-9)
+    ball = floor + np.array([0.0, 0.0, 0.11])  # a raised point: the centre came out of the homography too
+    np.testing.assert_allclose(model.pixel_to_floor(sim.project(ball), height=0.11), ball[:, :2], atol=1e-6)
+    np.testing.assert_allclose(model.centre, (1.6, 2.0, 3.0), atol=1e-9)

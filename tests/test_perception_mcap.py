@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from go2_safety.recording import Recorder, read_messages
+from go2_safety.recording import Recorder, open_recording, read_messages
 from perception.bench import SHIPPED, load_frames, make_pipeline
 from perception.frames import FrameMonitor, FrameStatus
 from perception.sources.mcap import McapSource
@@ -48,13 +48,13 @@ def test_raw_and_compressed_channels_and_a_bad_message(tmp_path):
             rec.write_raw_image("/mono", k / 60, cv2.cvtColor(_frame(k), cv2.COLOR_BGR2GRAY))
             data = cv2.imencode(".jpg", _frame(k))[1].tobytes()
             rec.write_image("/jpeg", k / 60, data[:40] if k == 2 else data)  # frame 2 truncated
-    raw = list(McapSource(str(path), "/raw"))
+    raw = list(McapSource(open_recording(path), "/raw"))
     assert [f.stamp for f in raw] == pytest.approx([0, 1 / 60, 2 / 60, 3 / 60])
     assert all(np.array_equal(f.payload, _frame(k)) for k, f in enumerate(raw))
-    mono = list(McapSource(str(path), "/mono"))
+    mono = list(McapSource(open_recording(path), "/mono"))
     assert mono[0].payload.shape == (48, 64, 3)
     mon = FrameMonitor(64, 48, 60.0, 0.1)
-    statuses = [mon.check(f.stamp, f.payload).status for f in McapSource(str(path), "/jpeg")]
+    statuses = [mon.check(f.stamp, f.payload).status for f in McapSource(open_recording(path), "/jpeg")]
     assert statuses == [FrameStatus.OK, FrameStatus.OK, FrameStatus.UNDECODABLE, FrameStatus.DROPPED]
 
 
@@ -66,7 +66,7 @@ def test_truncated_recording_gives_its_intact_frames(tmp_path):
     data = path.read_bytes()
     cut = tmp_path / "cut2.mcap"
     cut.write_bytes(data[: len(data) // 2])
-    src = McapSource(str(cut), "/jpeg")
+    src = McapSource(open_recording(cut), "/jpeg")
     got = list(src)
     assert 5 < len(got) < 40
     assert src.error  # says what was lost
@@ -77,9 +77,9 @@ def test_unknown_topic_is_named(tmp_path):
     from go2_safety.errors import RecordingError
 
     with pytest.raises(RecordingError, match="/nope"):
-        McapSource(str(SHIPPED), "/nope")
+        McapSource(open_recording(SHIPPED), "/nope")
     with pytest.raises(RecordingError, match="not an image"):
-        McapSource(str(SHIPPED), "/robot/pose")
+        McapSource(open_recording(SHIPPED), "/robot/pose")
 
 
 def test_perceive_command_replays_a_recording(tmp_path, capsys):
@@ -90,7 +90,7 @@ def test_perceive_command_replays_a_recording(tmp_path, capsys):
 
     from go2_safety.cli import main
     from go2_safety.config import Config
-    from perception.simscene import configure_for_scenario
+    from go2_safety.scene.operator import configure_for_scenario
 
     cfg = configure_for_scenario(Config(), ScenarioConfig().sample(0))
     data = cfg.model_dump(mode="json")

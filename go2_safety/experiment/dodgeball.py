@@ -53,7 +53,7 @@ from go2_safety.experiment.timeline import FrameQueue, FrameTiming, PoseHistory,
 from go2_safety.experiment.trial_log import TrialLog
 from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World
 from go2_safety.scene.renderer import RobotMarker
-from perception.simscene import configure_for_scenario
+from go2_safety.scene.operator import configure_for_scenario
 
 log = logging.getLogger(__name__)
 

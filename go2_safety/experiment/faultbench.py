@@ -118,9 +118,10 @@ def bench_dead_camera(trials: int = 3, skipped: list[str] | None = None) -> list
 
     import zenoh
 
-    base = replay_config(load_config(ROOT / "configs" / "sim.yaml"), RecordingReader(SHIPPED), "/camera/image")
+    reader = RecordingReader(SHIPPED)
+    base = replay_config(load_config(ROOT / "configs" / "sim.yaml"), reader, "/camera/image")
     frames = []
-    for raw in McapSource(str(SHIPPED)):
+    for raw in McapSource(reader):
         frames.append(bytes(raw.payload))
     skipped = [] if skipped is None else skipped
     warm = Pipeline(base)

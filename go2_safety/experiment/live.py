@@ -178,8 +178,9 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         from go2_safety.recording import RecordingReader
         from perception.sources.mcap import McapSource
 
-        cfg = replay_config(cfg, RecordingReader(cfg.camera.uri), cfg.camera.topic)
-        source = _Restamp(McapSource(cfg.camera.uri, cfg.camera.topic, realtime=True))
+        reader = RecordingReader(cfg.camera.uri)
+        cfg = replay_config(cfg, reader, cfg.camera.topic)
+        source = _Restamp(McapSource(reader, cfg.camera.topic, realtime=True))
     else:
         source = open_source(cfg)
     pipeline = Pipeline(cfg, controller)

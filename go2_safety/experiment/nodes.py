@@ -136,6 +136,7 @@ class _StateWatcher:
 def run_perception_node(config: Config, prefix: str = DEFAULT_PREFIX, duration_s: float | None = None) -> int:
     """Frames from ``camera.source`` -> ``<prefix>/perception`` until the source ends or ``duration_s``."""
     from bridge.transport import open_session, resolve_keys, session_config
+    from go2_safety.recording import open_camera_recording
     from perception.sources import open_source
 
     from bridge.clock import MonotonicClock
@@ -143,7 +144,7 @@ def run_perception_node(config: Config, prefix: str = DEFAULT_PREFIX, duration_s
 
     name = check_pose_source(config)
     session = open_session(session_config(config.bridge))
-    source = open_source(config)
+    source = open_source(config, open_camera_recording(config.camera))
     node = PerceptionNode(config, session, prefix)
     watcher = _StateWatcher(session, resolve_keys(config.bridge).state)
     clock = MonotonicClock()

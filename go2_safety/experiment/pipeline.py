@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from go2_safety.config import Config
 from go2_safety.config.controller import CONTROLLER_KINDS
 from go2_safety.errors import Go2SafetyError, InputError
+from go2_safety.scene.camera import calibrated_camera_config
 from perception.wire import ObstacleLayers
 
 log = logging.getLogger(__name__)
@@ -66,11 +67,18 @@ def _zero(stamp: float, status: str, detail: str, timings: dict[str, float], h: 
 
 
 class PerceptionStage:
-    """Frame -> :class:`perception.pipeline.PerceptionResult`."""
+    """Frame -> :class:`perception.pipeline.PerceptionResult`.
+
+    ``camera``: a :class:`perception.geometry.CameraModel`; None: from ``config.camera``
+    (``source: sim`` uncalibrated: the simulated camera's exact calibration).
+    """
 
     def __init__(self, config: Config, segmenter=None, camera=None) -> None:
         from perception import PerceptionPipeline
+        from perception.geometry import CameraModel
 
+        if camera is None:
+            camera = CameraModel.from_config(calibrated_camera_config(config.camera))
         self.pipeline = PerceptionPipeline(config, segmenter=segmenter, camera=camera)
 
     def step(self, stamp: float, image, robot_pose, received: float | None = None):

@@ -52,7 +52,7 @@ def live_config(cfg: Config, scenario: ScenarioConfig, camera_key: str = "go2_sa
     """The configuration ``run`` uses against sim-lab: the simulated camera's calibration
     (floor homography and pinhole intrinsics of the rendered camera), prompts and the ramp
     polygon of ``scenario``, ``camera.source: zenoh`` on ``camera_key``, the pose source."""
-    from perception.simscene import configure_for_scenario
+    from go2_safety.scene.operator import configure_for_scenario
 
     cam = OverheadCamera.from_config(cfg.camera)
     hom = cam.pixel_to_plane_homography(0.0)

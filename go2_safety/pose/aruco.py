@@ -39,16 +39,18 @@ class ArucoPoseSource:
 
     Args:
         cfg: the whole Config (``pose.aruco`` and ``camera`` for the calibration).
-        camera: a :class:`perception.geometry.CameraModel` (default: from ``cfg.camera``).
+        camera: a :class:`perception.geometry.CameraModel` (default: from ``cfg.camera``; an
+            uncalibrated ``source: sim`` camera gets the simulated camera's calibration).
     """
 
     name = "aruco"
 
     def __init__(self, cfg: Config, camera=None, max_extrapolation_s: float = 0.1) -> None:
+        from go2_safety.scene.camera import calibrated_camera_config
         from perception.geometry import CameraModel
 
         self.cfg = cfg.pose.aruco
-        self.camera = camera or CameraModel.from_config(cfg.camera)
+        self.camera = camera or CameraModel.from_config(calibrated_camera_config(cfg.camera))
         self.camera.plane_homography(self.cfg.height_m)  # fails now (ConfigError) if the centre is unknown
         self.detector = make_detector(self.cfg.dictionary)
         self.tracker = PoseTracker(max_extrapolation_s)

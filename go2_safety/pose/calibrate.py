@@ -92,9 +92,10 @@ def register_reference(cfg: Config, link, reference: str, timeout_s: float = 10.
     try:
         deadline = time.monotonic() + timeout_s
         if reference == "aruco":
+            from go2_safety.recording import open_camera_recording
             from perception.sources import open_source
 
-            camera = open_source(cfg)
+            camera = open_source(cfg, open_camera_recording(cfg.camera))
             frames = iter(camera)
         while True:
             if time.monotonic() > deadline:

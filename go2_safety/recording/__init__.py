@@ -3,6 +3,7 @@
 See :mod:`go2_safety.recording.messages` for the channel types and their conventions.
 """
 
+from go2_safety.image_messages import pick_topic
 from go2_safety.recording.messages import (
     IMAGE_SCHEMAS, JSON_SCHEMAS, Box, ImageCircle, ImageLine, Polyline, Sphere, Spheres, decode_image, grid_to_array,
     pose_to_xyyaw,
@@ -24,28 +25,13 @@ def open_recording(path, tf_child_frame: str | None = None):
     return RecordingReader(path)
 
 
-def pick_topic(reader, wanted: str, schemas: tuple[str, ...], flag: str, required: bool = True) -> str | None:
-    """``wanted`` if the recording has it; else its only topic of one of ``schemas``.
+def open_camera_recording(camera):
+    """The opened recording ``camera.source: mcap`` replays (``camera.uri``), for
+    :func:`perception.sources.open_source`; None for a live source."""
+    return open_recording(camera.uri) if camera.source == "mcap" else None
 
-    Several candidates: an error listing them and naming ``flag``; none: an error when
-    ``required``, else None."""
-    from go2_safety.errors import RecordingError
-
-    channels = reader.channels()
-    if wanted in channels:
-        return wanted
-    cands = sorted(t for t, c in channels.items() if c.schema_name in schemas)
-    if len(cands) == 1:
-        return cands[0]
-    if len(cands) > 1:
-        raise RecordingError(f"{reader.path}: no topic {wanted!r} and several candidates: {', '.join(cands)}; "
-                             f"pick one with {flag}")
-    if required:
-        raise RecordingError(f"{reader.path}: no topic {wanted!r} and none of type {', '.join(schemas)}; "
-                             f"topics: {', '.join(sorted(channels)) or 'none'}")
-    return None
 
 __all__ = [
     "IMAGE_SCHEMAS", "JSON_SCHEMAS", "Box", "ChannelInfo", "ImageCircle", "ImageLine", "Polyline", "RecordedMessage",
-    "Recorder", "RecordingReader", "open_recording", "pick_topic", "RecoveryReport", "Sphere", "Spheres", "decode_image", "grid_to_array", "pose_to_xyyaw", "read_messages",
+    "Recorder", "RecordingReader", "open_camera_recording", "open_recording", "pick_topic", "RecoveryReport", "Sphere", "Spheres", "decode_image", "grid_to_array", "pose_to_xyyaw", "read_messages",
 ]

@@ -12,22 +12,21 @@ flipped back by :func:`grid_to_array`. Poses are planar: (x, y, yaw) [m, m, rad]
 ``frame_id`` (default ``world``), z = 0.
 
 Decoders accept both encodings a recording may use: protobuf message objects and JSON
-dicts (Foxglove's JSON form: ``timestamp`` = {sec, nsec}, ``data`` base64).
+dicts (Foxglove's JSON form: ``timestamp`` = {sec, nsec}, ``data`` base64). The image
+messages and the time stamp helpers live in :mod:`go2_safety.image_messages` (perception's
+frame sources use them too) and are re-exported here.
 """
 
 from __future__ import annotations
 
-import base64
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CircleAnnotation_pb2 import CircleAnnotation
 from foxglove_schemas_protobuf.Color_pb2 import Color
-from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
 from foxglove_schemas_protobuf.Grid_pb2 import Grid
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
@@ -39,17 +38,18 @@ from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 from foxglove_schemas_protobuf.Vector2_pb2 import Vector2
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
-from google.protobuf.timestamp_pb2 import Timestamp
 
 from go2_safety.errors import InputError, RecordingError
+from go2_safety.image_messages import (  # the image messages (shared with perception.sources), re-exported
+    IMAGE_MAGIC, IMAGE_SCHEMAS, check_image_bytes, compressed_image, compressed_image_data, data_bytes, decode_image,
+    get_field, image_format, raw_image, timestamp, to_ns,
+)
 
-IMAGE_SCHEMAS = ("foxglove.CompressedImage", "foxglove.RawImage")
 
 _NUM = {"type": "number"}
 
@@ -163,19 +163,7 @@ def check_json(topic: str, schema_name: str, obj: Any) -> None:
         raise RecordingError(f"channel {topic!r} ({schema_name}): missing required key(s) {missing}")
 
 
-# --- time ----------------------------------------------------------------------------
-def to_ns(stamp: float) -> int:
-    """Seconds -> integer nanoseconds (the MCAP log time). Stamps must be finite and >= 0."""
-    if not (isinstance(stamp, (int, float)) and math.isfinite(stamp) and stamp >= 0):
-        raise InputError(f"stamp must be a finite time >= 0 in seconds, got {stamp!r}")
-    return int(round(stamp * 1e9))
-
-
-def timestamp(stamp: float) -> Timestamp:
-    ns = to_ns(stamp)
-    return Timestamp(seconds=ns // 1_000_000_000, nanos=ns % 1_000_000_000)
-
-
+# --- helpers -------------------------------------------------------------------------
 def _pose(x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> Pose:
     return Pose(position=Vector3(x=x, y=y, z=z),
                 orientation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
@@ -187,24 +175,6 @@ def _color(rgba: Sequence[float]) -> Color:
 
 
 # --- builders ------------------------------------------------------------------------
-def compressed_image(stamp: float, data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> CompressedImage:
-    return CompressedImage(timestamp=timestamp(stamp), frame_id=frame_id, data=bytes(data), format=fmt)
-
-
-_RAW_ENCODINGS = {1: "mono8", 3: "bgr8", 4: "bgra8"}
-
-
-def raw_image(stamp: float, image: np.ndarray, frame_id: str = "camera") -> RawImage:
-    """uint8 image (H, W) mono8, (H, W, 3) bgr8 or (H, W, 4) bgra8 -> foxglove.RawImage."""
-    img = np.ascontiguousarray(image)
-    ch = 1 if img.ndim == 2 else (img.shape[2] if img.ndim == 3 else 0)
-    if img.dtype != np.uint8 or ch not in _RAW_ENCODINGS:
-        raise InputError(f"raw images must be uint8 (H, W), (H, W, 3) or (H, W, 4), got {img.dtype} {img.shape}")
-    h, w = img.shape[:2]
-    return RawImage(timestamp=timestamp(stamp), frame_id=frame_id, width=w, height=h,
-                    encoding=_RAW_ENCODINGS[ch], step=w * ch, data=img.tobytes())
-
-
 def pose_in_frame(stamp: float, x: float, y: float, yaw: float, frame_id: str = "world", z: float = 0.0) -> PoseInFrame:
     return PoseInFrame(timestamp=timestamp(stamp), frame_id=frame_id, pose=_pose(x, y, z, yaw))
 
@@ -340,87 +310,9 @@ def image_annotations(stamp: float, items: Sequence[ImageCircle | ImageLine]) ->
 
 
 # --- decoders (protobuf objects or Foxglove-JSON dicts) ---------------------------------
-def _field(msg: Any, name: str, default: Any = None) -> Any:
-    if isinstance(msg, dict):
-        return msg.get(name, default)
-    return getattr(msg, name, default)
-
-
-def _bytes(value: Any) -> bytes:
-    if isinstance(value, (bytes, bytearray)):
-        return bytes(value)
-    if isinstance(value, str):
-        return base64.b64decode(value)
-    if isinstance(value, list):
-        return bytes(value)
-    raise RecordingError(f"image data must be bytes or base64 text, got {type(value).__name__}")
-
-
-def compressed_image_data(msg: Any) -> tuple[bytes, str]:
-    """(encoded image bytes, lower-case format) of a CompressedImage (protobuf object or JSON dict)."""
-    return _bytes(_field(msg, "data", b"")), str(_field(msg, "format", "") or "").lower()
-
-
-#: Leading bytes of each CompressedImage format Foxglove displays (webp: "RIFF" size "WEBP").
-IMAGE_MAGIC = {"jpeg": b"\xff\xd8\xff", "jpg": b"\xff\xd8\xff", "png": b"\x89PNG\r\n\x1a\n", "webp": b"RIFF"}
-
-
-def image_format(data: bytes) -> str | None:
-    """'jpeg', 'png' or 'webp' from the leading bytes of an encoded image; None for anything else."""
-    head = bytes(data[:12])
-    if head.startswith(IMAGE_MAGIC["jpeg"]):
-        return "jpeg"
-    if head.startswith(IMAGE_MAGIC["png"]):
-        return "png"
-    if head.startswith(b"RIFF") and head[8:12] == b"WEBP":
-        return "webp"
-    return None
-
-
-def check_image_bytes(topic: str, data: bytes, fmt: str) -> None:
-    """Raise RecordingError unless ``data`` starts like a ``fmt`` image (jpeg, png or webp).
-
-    Catches a frame wrapped twice (a serialized CompressedImage passed as the image data).
-    """
-    magic = IMAGE_MAGIC.get(fmt.lower())
-    if magic is None:
-        raise RecordingError(f"channel {topic!r}: image format {fmt!r} is not one Foxglove shows; use one of "
-                             f"{sorted(set(IMAGE_MAGIC) - {'jpg'})}")
-    if image_format(data) != ("jpeg" if fmt.lower() == "jpg" else fmt.lower()):
-        raise RecordingError(f"channel {topic!r}: the data is not a {fmt} image (it starts {bytes(data[:8]).hex(' ')}); "
-                             "pass the encoded image bytes, not a serialized message")
-
-
-def decode_image(topic: str, schema_name: str, msg: Any) -> np.ndarray:
-    """A CompressedImage or RawImage (protobuf or JSON) -> uint8 BGR (H, W, 3) or mono (H, W)."""
-    if schema_name == "foxglove.CompressedImage":
-        buf = np.frombuffer(_bytes(_field(msg, "data", b"")), np.uint8)
-        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
-        if img is None:
-            raise RecordingError(f"channel {topic!r}: cannot decode the {_field(msg, 'format', '?')!r} image")
-        return img
-    if schema_name == "foxglove.RawImage":
-        w, h = int(_field(msg, "width", 0)), int(_field(msg, "height", 0))
-        enc = str(_field(msg, "encoding", ""))
-        data = _bytes(_field(msg, "data", b""))
-        ch = {"mono8": 1, "8UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3, "bgra8": 4, "rgba8": 4}.get(enc)
-        if ch is None:
-            raise RecordingError(f"channel {topic!r}: unsupported RawImage encoding {enc!r} (use mono8/bgr8/rgb8/bgra8/rgba8)")
-        step = int(_field(msg, "step", 0)) or w * ch
-        if w <= 0 or h <= 0 or len(data) < step * h or step < w * ch:
-            raise RecordingError(f"channel {topic!r}: RawImage {w}x{h} {enc} step {step} does not fit {len(data)} bytes")
-        img = np.frombuffer(data, np.uint8)[: step * h].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
-        if enc == "rgb8":
-            img = img[..., ::-1]
-        elif enc == "rgba8":
-            img = img[..., [2, 1, 0, 3]]
-        return np.ascontiguousarray(img[..., 0] if ch == 1 else img)
-    raise RecordingError(f"channel {topic!r} has schema {schema_name!r}, expected one of {IMAGE_SCHEMAS}")
-
-
 def _get(msg: Any, *path: str, default: Any = 0) -> Any:
     for name in path:
-        msg = _field(msg, name)
+        msg = get_field(msg, name)
         if msg is None:
             return default
     return msg
@@ -436,7 +328,7 @@ def grid_to_array(msg: Any) -> tuple[np.ndarray, tuple[float, float], float]:
     dtype = _GRID_DTYPES.get(kind)
     if dtype is None:
         raise RecordingError(f"grid field type {kind} is not supported")
-    data = _bytes(_get(msg, "data", default=b""))
+    data = data_bytes(_get(msg, "data", default=b""))
     cols, row_stride, cell_stride = int(_get(msg, "column_count")), int(_get(msg, "row_stride")), int(_get(msg, "cell_stride"))
     offset = int(_get(fields[0], "offset"))
     if cols <= 0 or cell_stride < offset + dtype.itemsize or row_stride < cols * cell_stride:

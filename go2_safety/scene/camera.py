@@ -147,3 +147,20 @@ class OverheadCamera:
     def metres_per_pixel(self, z: float = 0.0) -> float:
         """Approximate floor footprint of one pixel at height z under the camera [m/px]."""
         return (self.C[2] - z) / self.focal
+
+
+def calibrated_camera_config(cam: CameraConfig) -> CameraConfig:
+    """``cam`` as an ordinary calibrated camera: for ``source: sim`` without a homography or floor
+    points, the simulated camera's exact pixel -> floor homography and its intrinsics filled in
+    (what a lab calibration writes); any other camera section is returned unchanged.
+
+    Perception knows no simulator: this is how the simulator hands it its camera
+    (:class:`perception.geometry.CameraModel.from_config` of the result).
+    """
+    if cam.source != "sim" or cam.homography is not None or cam.floor_points:
+        return cam
+    sim = OverheadCamera.from_config(cam)
+    h = sim.pixel_to_plane_homography(0.0)
+    k = sim.K
+    return cam.replace(homography=tuple(tuple(float(v) for v in row) for row in h),
+                       intrinsics=cam.intrinsics or (float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])))

@@ -1,6 +1,9 @@
 """Frame sources: each yields :class:`perception.frames.RawFrame` and has ``close()``.
 
-:func:`open_source` picks one from ``camera.source`` / ``camera.uri``.
+:func:`open_source` picks one from ``camera.source`` / ``camera.uri``. A recording
+(``camera.source: mcap``) is read through a reader the caller opens and passes in
+(``go2_safety.recording.open_camera_recording(cfg.camera)``): perception does not import the
+recorder.
 """
 
 from __future__ import annotations
@@ -8,10 +11,14 @@ from __future__ import annotations
 from go2_safety.config import Config
 from go2_safety.errors import ConfigError
 from perception.frames import FrameSource
+from perception.sources.mcap import McapSource, RecordingReader
 
 
-def open_source(cfg: Config) -> FrameSource:
-    """The frame source that ``cfg.camera`` names (mcap, opencv, zenoh or ros2)."""
+def open_source(cfg: Config, recording: RecordingReader | None = None) -> FrameSource:
+    """The frame source that ``cfg.camera`` names (mcap, opencv, zenoh or ros2).
+
+    ``recording``: the opened recording of ``camera.uri``, needed for ``camera.source: mcap``.
+    """
     cam = cfg.camera
     if cam.source == "opencv":
         from perception.sources.opencv import OpenCVSource
@@ -26,7 +33,8 @@ def open_source(cfg: Config) -> FrameSource:
 
         return Ros2ImageSource.from_config(cfg)
     if cam.source == "mcap":
-        from perception.sources.mcap import McapSource
-
-        return McapSource(cam.uri, cam.topic)
+        if recording is None:
+            raise ConfigError("camera.source mcap: open the recording camera.uri names and pass it in "
+                              "(open_source(cfg, go2_safety.recording.open_camera_recording(cfg.camera)))")
+        return McapSource(recording, cam.topic)
     raise ConfigError(f"camera.source {cam.source!r} has no frame source here (use mcap, opencv, zenoh or ros2)")

@@ -21,7 +21,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
 from go2_safety.config import Config
 from go2_safety.errors import BridgeError
-from go2_safety.recording.messages import compressed_image
+from go2_safety.image_messages import compressed_image
 from perception.frames import RawFrame
 from perception.sources.clock import OffsetEstimator
 

@@ -1,9 +1,10 @@
-"""Perception settings for the simulated dodgeball scene (``go2_safety.scene``).
+"""The simulated operator: perception settings for a scenario of the simulated dodgeball scene.
 
-An operator clicks the prompts and draws the ramp polygon once per lab setup; for the
-simulated scene they follow from the scenario: the ball held on the ramp at t = 0 is the
-positive prompt; floor, ramp, a wall and the robot are negatives; the ramp's footprint is
-a static polygon.
+An operator calibrates the camera, clicks the prompts and draws the ramp polygon once per
+lab setup; for the simulated scene they follow from the scenario: the camera's exact
+calibration (:func:`~go2_safety.scene.camera.calibrated_camera_config`), the ball held on
+the ramp at t = 0 as the positive prompt; floor, ramp, a wall and the robot as negatives;
+the ramp's footprint as a static polygon.
 """
 
 from __future__ import annotations
@@ -11,11 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 from go2_safety.config import Config
-from go2_safety.scene import OverheadCamera, ScenarioConfig, World
+from go2_safety.scene.camera import OverheadCamera, calibrated_camera_config
+from go2_safety.scene.scenario import ScenarioConfig
+from go2_safety.scene.world import World
 
 
 def configure_for_scenario(cfg: Config, scenario: ScenarioConfig, **perception) -> Config:
-    """``cfg`` with prompts and the ramp polygon of ``scenario`` seen by ``cfg.camera``.
+    """``cfg`` with prompts and the ramp polygon of ``scenario`` seen by ``cfg.camera``, and (for
+    ``camera.source: sim``) the simulated camera's calibration (:func:`calibrated_camera_config`).
 
     Extra keyword arguments override perception fields (e.g. ``segmenter="background"``).
     """
@@ -39,4 +43,4 @@ def configure_for_scenario(cfg: Config, scenario: ScenarioConfig, **perception) 
         "static_polygons": [ramp[:, :2].tolist()],
     }
     update.update(perception)
-    return cfg.replace(perception=cfg.perception.replace(**update))
+    return cfg.replace(camera=calibrated_camera_config(cfg.camera), perception=cfg.perception.replace(**update))
