@@ -297,17 +297,6 @@ def _robot_cmd(args: argparse.Namespace) -> int:
     return 0 if answers[0].get("ok") else 1
 
 
-def _bench_faults(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.faultbench import bench_faults
-
-    result = bench_faults(args.trials)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:>18}: {v}")
-    return 0
-
 
 def register(reg) -> None:
     p = reg.command(
@@ -344,6 +333,3 @@ def register(reg) -> None:
     b.add_argument("--duration", type=real(0.0, 600.0, lo_open=True, unit="s"), default=10.0, help="seconds to stream [s]")
     b.add_argument("--rate", type=real(20.0, 1000.0, unit="Hz"), default=100.0, help="Move rate, 20-1000 [Hz]")
     b.add_argument("--estop-presses", type=count(0, 1000), default=20, help="CAN e-stop presses to time (0: skip)")
-    f = reg.bench("faults", "fault -> stop at the simulated robot: dead camera, killed/frozen planner, lost links, "
-                  "CAN e-stop (the README reliability table)", _bench_faults)
-    f.add_argument("--trials", type=count(1, 100), default=3, help="trials per case")

@@ -14,6 +14,7 @@ import time
 from enum import IntEnum
 
 from bridge.idl import Request_, RequestHeader_, RequestIdentity_, RequestLease_, RequestPolicy_
+from go2_safety.config.bridge import GO2_LIMITS  # documented Go2 Move limits (re-exported; defined with the config)
 from go2_safety.errors import InputError
 
 
@@ -38,8 +39,6 @@ class Api(IntEnum):
     HEART = 1036
 
 
-#: Documented Go2 Move limits: (low, high) for vx [m/s], vy [m/s], vyaw [rad/s].
-GO2_LIMITS = {"vx": (-2.5, 3.8), "vy": (-1.0, 1.0), "vyaw": (-4.0, 4.0)}
 
 
 class RequestFactory:

@@ -11,6 +11,9 @@ from go2_safety.config._base import NonNegFloat, PositiveFloat, Section
 #: Longest a watchdog may wait for a fresh command, state, frame or heartbeat [s]: the Go2
 #: keeps a Move for 1 s by itself, so a longer limit would watch nothing.
 MAX_STALE_S = 1.0
+#: Documented Go2 Move limits: (low, high) for vx [m/s], vy [m/s], vyaw [rad/s] (the bridge's clamp,
+#: ``bridge.requests``, and the body limits below; here because config imports nothing of the bridge).
+GO2_LIMITS = {"vx": (-2.5, 3.8), "vy": (-1.0, 1.0), "vyaw": (-4.0, 4.0)}
 #: Command / state stream rates [Hz]: at least 20 (a Move every 50 ms), at most 1000.
 MIN_RATE_HZ, MAX_RATE_HZ = 20.0, 1000.0
 
@@ -122,11 +125,9 @@ class BridgeConfig(Section):
 
     def body_limits(self) -> dict[str, tuple[float, float]]:
         """The body-frame command ranges the bridge clamps every Move to: the tighter of the
-        Go2's own limits (``bridge.requests.GO2_LIMITS``) and ``vx_limit``, ``vy_limit``,
+        Go2's own limits (:data:`GO2_LIMITS`) and ``vx_limit``, ``vy_limit``,
         ``vyaw_limit`` ([m/s], [m/s], [rad/s]). The one place both the streamer's clamp and
         the planner's input box (``go2_safety.experiment.pipeline.planner_input_box``) come from."""
-        from bridge.requests import GO2_LIMITS
-
         def tighter(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
             return max(a[0], b[0]), min(a[1], b[1])
 

@@ -1,4 +1,5 @@
-"""CLI of the integrated system: ``experiment dodgeball``, ``replay``, ``run``, ``bench pipeline``."""
+"""CLI of the integrated system: ``experiment dodgeball``, ``replay``, ``run``, ``bench pipeline``, and the benches
+that need the whole chain: ``bench mpc`` (planner, also on a recording) and ``bench faults``."""
 
 from __future__ import annotations
 
@@ -164,6 +165,33 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_mpc(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.bench import planner_on_recording
+    from go2_safety.planning.bench import bench_mpc
+    from go2_safety.recording import RecordingReader
+
+    recording = None if args.recording == "none" else args.recording
+    if recording is not None:
+        RecordingReader(recording).channels()  # a missing or broken recording fails now, not after the bench
+    numbers = bench_mpc(steps=args.steps)
+    if recording is not None:
+        numbers["perceived"] = planner_on_recording(recording)
+    print(json.dumps(numbers) if args.json else json.dumps(numbers, indent=2))
+    return 0
+
+
+def _bench_faults(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.faultbench import bench_faults
+
+    result = bench_faults(args.trials)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:>18}: {v}")
+    return 0
+
+
 def _sim_lab(args: argparse.Namespace) -> int:
     from go2_safety.experiment.simlab import SimLab, SimLabOptions, write_live_config
     from go2_safety.scene import load_scenario
@@ -318,6 +346,13 @@ def register(reg) -> None:
         if name == "planner":
             p.add_argument("--controller", choices=CONTROLLERS, default=None)
 
+    b = reg.bench("mpc", "RTI (OSQP) vs IPOPT per-step time and cost on a Poisson h with a moving obstacle", _bench_mpc)
+    b.add_argument("--steps", type=count(1, 10_000), default=200, help="closed-loop steps [-]")
+    b.add_argument("--recording", default=DEFAULT_RECORDING,
+                   help="also time the planner on the perceived 11-slice field of this recording ('none': skip)")
+    f = reg.bench("faults", "fault -> stop at the simulated robot: dead camera, killed/frozen planner, lost links, "
+                  "CAN e-stop (the README reliability table)", _bench_faults)
+    f.add_argument("--trials", type=count(1, 100), default=3, help="trials per case")
     p = reg.bench("pipeline", "per-stage and end-to-end frame -> command latency on a shipped recording", _bench)
     p.add_argument("--recording", default=DEFAULT_RECORDING)
     p.add_argument("--config", default=None)

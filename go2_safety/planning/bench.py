@@ -95,13 +95,13 @@ def _stats_ms(seconds) -> dict[str, float]:
     return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
 
 
-def bench_mpc(steps: int = 200, recording: str | None = None) -> dict:
+def bench_mpc(steps: int = 200) -> dict:
     """Run the scene once each with the configured RTI planner (one QP per step, a second one
     when the plan moved > ``rti_extra_iter_tol``), with pure RTI, with two SQP iterations per
     step, and with IPOPT. Every figure is single-run statistics over all steps, taken the same
-    way for every planner (no minimum over repeats, first step included). ``recording``: also
-    the configured planner in the perception -> Poisson (11 slices) -> planner chain of that
-    recording (key ``perceived``)."""
+    way for every planner (no minimum over repeats, first step included). ``go2-safety bench mpc
+    --recording`` adds the configured planner in the perception -> Poisson (11 slices) -> planner
+    chain of a recording (key ``perceived``, :func:`go2_safety.experiment.bench.planner_on_recording`)."""
     arena = ArenaConfig()
     cfg = ControllerConfig(horizon=20, dt=0.05, v_max=1.5, alpha=0.8)
     spec = spec_from_config(cfg)
@@ -157,8 +157,4 @@ def bench_mpc(steps: int = 200, recording: str | None = None) -> dict:
         "field": f"{label} {arena.shape[0]}x{arena.shape[1]}, {len(times)} slices at {cfg.dt} s",
         "field_build_s": build_s,
     }
-    if recording is not None:
-        from go2_safety.experiment.bench import planner_on_recording
-
-        out["perceived"] = planner_on_recording(recording)
     return out

@@ -1,4 +1,5 @@
-"""CLI of the planning package: ``paper fig3``, ``paper fig4`` and ``bench mpc``."""
+"""CLI of the planning package: ``paper fig3`` and ``paper fig4`` (``bench mpc`` times the planner on a
+recording too, so it is registered by ``go2_safety.experiment.cli``: planning imports no experiment)."""
 
 from __future__ import annotations
 
@@ -32,24 +33,7 @@ def _fig4(args: argparse.Namespace) -> int:
     return _emit(fig4(args.out), args.json, args.out, "fig4")
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from go2_safety.planning.bench import bench_mpc
-
-    recording = None if args.recording == "none" else args.recording
-    if recording is not None:
-        from go2_safety.recording import RecordingReader
-
-        RecordingReader(recording).channels()  # a missing or broken recording fails now, not after the bench
-    numbers = bench_mpc(steps=args.steps, recording=recording)
-    print(json.dumps(numbers) if args.json else json.dumps(numbers, indent=2))
-    return 0
-
-
 def register(reg) -> None:
     p = reg.paper("fig3", "Ex. 1 / Fig. 3: MPC+DCBF vs DCBF-OP around the Cassini-oval obstacle", _fig3)
     p.add_argument("--starts", type=count(1, 500), default=22, help="number of initial conditions, 1-500 (>= 20 in the tests)")
     reg.paper("fig4", "Ex. 2 / Fig. 4: inputs and ISSf of alpha = 0 vs alpha = exp(-dt)", _fig4)
-    b = reg.bench("mpc", "RTI (OSQP) vs IPOPT per-step time and cost on a Poisson h with a moving obstacle", _bench)
-    b.add_argument("--steps", type=count(1, 10_000), default=200, help="closed-loop steps [-]")
-    b.add_argument("--recording", default="data/recordings/dodgeball_seed0.mcap",
-                   help="also time the planner on the perceived 11-slice field of this recording ('none': skip)")
