@@ -13,6 +13,11 @@ class LiveViewConfig(Section):
                                         "thread; when full the oldest is dropped and counted [-]")
     client_backlog: int = Field(256, ge=1, le=100_000,
                                 description="messages the server holds per client before dropping the oldest [-]")
+    publish_period_s: float = Field(0.03, ge=0.0, le=1.0,
+                                    description="the publisher thread is woken at most this often; the frames "
+                                                "in between go out together (each wake-up of the publisher and of "
+                                                "the server's threads costs ~0.1 ms CPU on a loaded machine; the "
+                                                "view shows a frame up to this much later) [s]")
     max_rate_hz: dict[str, PositiveFloat] = Field(
         default_factory=lambda: {"foxglove.Grid": 10.0},
         description="per-channel rate limit of the live view [Hz], keyed by topic ('/safety/h') or schema name "

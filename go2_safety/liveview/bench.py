@@ -21,8 +21,8 @@ iteration incl. recording [ms]; the loop thread's CPU time in frame -> command, 
 whole process's CPU time in it [ms]), the per-pass differences on - off of the frame ->
 command median, of the loop thread's CPU median and of the process CPU median, and the
 median of each over the passes (``median_difference_ms``: the criterion); the CPU time of the
-live view's threads (publisher + the SDK's server threads) and of the client process per
-frame with the view on [ms]. CPU times come from ``/proc/<pid>/task/<tid>/schedstat`` and
+live view's threads (publisher + the SDK's server threads; the publisher alone, the only one
+that takes the GIL) and of the client process per frame with the view on [ms]. CPU times come from ``/proc/<pid>/task/<tid>/schedstat`` and
 ``time.thread_time``; they do not count waiting for a core, so they hold on a loaded machine.
 """
 
@@ -219,12 +219,14 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
     acc = {c: {m: {"step": [], "loop": [], "cpu": [], "proc": []} for m in ("off", "on")} for c in CONDITIONS}
     diffs = {c: {"step": [], "cpu": [], "proc": []} for c in CONDITIONS}
     view_cpu = {c: 0 for c in CONDITIONS}
+    pub_cpu = {c: 0 for c in CONDITIONS}
     client_cpu = {c: 0 for c in CONDITIONS}
     on_frames = {c: 0 for c in CONDITIONS}
     me = os.getpid()
     tids_before = set(os.listdir(f"/proc/{me}/task"))
     with tempfile.TemporaryDirectory() as tmp, LiveView("127.0.0.1", _free_port(), config=cfg.liveview) as view:
-        view_tids = (set(os.listdir(f"/proc/{me}/task")) - tids_before) | {str(view._thread.native_id)}
+        pub_tids = {str(view._thread.native_id)}
+        view_tids = (set(os.listdir(f"/proc/{me}/task")) - tids_before) | pub_tids  # publisher + the SDK's threads
         gate = _Gate(view)
         client = _ClientProcess(view.url)
         try:
@@ -237,11 +239,12 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
             for k in range(passes):
                 cond = CONDITIONS[k % 2]
                 client.subscribe(view, cond == "client")
-                v0, c0 = _task_ns(me, view_tids), client.cpu_ns()
+                v0, p0, c0 = _task_ns(me, view_tids), _task_ns(me, pub_tids), client.cpu_ns()
                 res = _one_pass(cfg, msgs, controller, out(f"pass{k}"), gate, rate, block,
                                 first_on=(k // 2) % 2 == 0)  # the same frames off in one pass, on in the other
                 _wait_idle(view)
                 view_cpu[cond] += _task_ns(me, view_tids) - v0
+                pub_cpu[cond] += _task_ns(me, pub_tids) - p0
                 client_cpu[cond] += client.cpu_ns() - c0
                 on_frames[cond] += len(res["on"]["step"])
                 for mode in ("off", "on"):
@@ -268,6 +271,7 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
             "pass_process_cpu_differences_ms": d["proc"],
             "process_cpu_difference_ms": round(float(np.median(d["proc"])), 3),
             "live_view_threads_cpu_ms_per_frame_on": round(view_cpu[cond] / 1e6 / n_on, 4),
+            "publisher_thread_cpu_ms_per_frame_on": round(pub_cpu[cond] / 1e6 / n_on, 4),
             "client_process_cpu_ms_per_frame_on": round(client_cpu[cond] / 1e6 / n_on, 4),
         }
     out_json["median_difference_ms"] = out_json["client"]["median_difference_ms"]

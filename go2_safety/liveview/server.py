@@ -17,7 +17,8 @@ What the control loop's thread does (the hand-off, nothing else):
   objects (JPEG bytes, pose, command, perception result, h field); the messages are built
   and serialised on the publisher thread, and only for channels a client subscribes to;
 - :meth:`hold` / :meth:`release` around one frame's messages, so the publisher thread
-  wakes once per frame, after the frame's last message.
+  wakes after the frame's last message, and at most every ``publish_period_s`` (30 ms: every
+  other frame at 60 fps; the frames in between go out together).
 
 When the deque is full the oldest hand-off is dropped (and counted); the loop never waits.
 A daemon publisher thread takes the hand-offs off, skips channels nobody subscribes to
@@ -30,9 +31,9 @@ the recorder's ``foxglove.CompressedImage``: nothing is decoded or re-encoded fo
 
 The GIL: the SDK's ``Channel.log`` holds it (foxglove-sdk 0.30 does not release it around
 the copy into its queues), and protobuf/JSON serialisation in Python needs it, so neither can
-run outside it; the publisher keeps its turns short instead (one wake-up per frame, only
-subscribed and due channels, ~6-20 us per message handed to the SDK) and its sending, which is
-most of the work, runs on the SDK's threads without the GIL.
+run outside it; the publisher keeps its turns short instead (one wake-up per one or two
+frames, only subscribed and due channels, ~6-20 us per message handed to the SDK) and the
+sending, which is most of the work, runs on the SDK's threads without the GIL.
 
 Live messages carry the wall clock at the hand-off as their log time (the message's own
 ``timestamp`` field keeps the recorder's stamp), so consecutive trials or replays do not run
@@ -44,6 +45,7 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from collections import deque
@@ -57,9 +59,10 @@ log = logging.getLogger(__name__)
 DEFAULT_ENDPOINT = "127.0.0.1:8765"
 #: Topics whose JSON messages are also sent as status notices (stops, faults).
 EVENT_TOPICS = ("/events", "/bridge/faults")
-#: The publisher thread also wakes this often when nothing woke it (a safety net: a hand-off made while
-#: another thread held the view) [s]; each wake-up costs ~0.03-0.1 ms CPU here, so not more often.
-IDLE_WAKE_S = 1.0
+#: The publisher thread also wakes this often when nothing woke it (hand-offs left over by the
+#: publish_period_s limit when no frame follows, or made while another thread held the view) [s];
+#: each wake-up costs ~0.03-0.1 ms CPU here, so not much more often.
+IDLE_WAKE_S = 0.25
 #: Depth of the rate limiter's token bucket [messages]: a stream at the limit whose spacing jitters by
 #: up to +-25 % of the period passes whole; a faster one is thinned to the limit on average.
 RATE_BURST = 1.5
@@ -134,7 +137,10 @@ class LiveView:
         self._t_ns = 0                           # log time of the hand-off being processed (publisher thread)
         self._held = 0
         self._busy = False
-        self._wake = threading.Event()
+        self._signalled = False               # a wake-up token is in _wake (at most one at a time)
+        self.publish_period_s = float(cfg.publish_period_s)
+        self._last_signal = -float("inf")     # time.monotonic() of the last wake-up signal
+        self._wake: queue.SimpleQueue = queue.SimpleQueue()  # C-level: cheaper to signal than an Event
         self._stop = threading.Event()
         self.direct = _DirectSink(self)
         self.offered = 0       # messages offered by recorders (both paths)
@@ -187,8 +193,8 @@ class LiveView:
 
     def release(self) -> None:
         self._held = max(0, self._held - 1)
-        if not self._held and self._queue and not self._wake.is_set():
-            self._wake.set()
+        if not self._held and self._queue:
+            self._signal()
 
     def _put(self, item) -> None:
         q = self._queue
@@ -196,14 +202,27 @@ class LiveView:
             if len(q) == q.maxlen:
                 self.dropped += 1
             q.append(item)
-        if not self._held and not self._wake.is_set():
-            self._wake.set()
+        if not self._held:
+            self._signal()
+
+    def _signal(self) -> None:
+        if self._signalled:
+            return
+        now = time.monotonic()
+        if now - self._last_signal < self.publish_period_s:
+            return  # the next frame's release() (or the idle wake-up) takes these along
+        self._last_signal = now
+        self._signalled = True
+        self._wake.put(None)
 
     # --- publisher thread ----------------------------------------------------------------
     def _run(self) -> None:
         while True:
-            self._wake.wait(IDLE_WAKE_S)
-            self._wake.clear()
+            try:
+                self._wake.get(timeout=IDLE_WAKE_S)
+            except queue.Empty:
+                pass
+            self._signalled = False  # before draining: a hand-off made from now on signals again
             self._busy = True
             self._drain()
             self._busy = False
@@ -317,7 +336,7 @@ class LiveView:
         if self._stop.is_set():
             return
         self._stop.set()
-        self._wake.set()
+        self._wake.put(None)
         self._thread.join(timeout=5.0)
         for ch in self._channels.values():
             ch.close()
