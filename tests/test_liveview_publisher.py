@@ -142,9 +142,11 @@ def test_nothing_is_built_or_sent_for_channels_no_client_subscribes_to(monkeypat
         assert np.array_equal(vals[::-1], arrays[k])  # row 0 of the message is the grid origin (largest y last)
 
 
-def test_without_a_file_the_frame_is_built_off_the_loop_from_references_byte_for_byte(tmp_path):
-    """A file-less annotated recorder hands the loop's objects to the publisher thread; what a
-    subscribed client receives equals what a file recorder writes from the same pipeline outputs."""
+@pytest.mark.parametrize("build", ["publisher", "loop"])
+def test_without_a_file_a_subscribed_client_gets_the_file_bytes(tmp_path, build):
+    """A file-less annotated recorder builds the subscribed channels (on the publisher thread from
+    references the loop hands over, or on the loop thread); what a subscribed client receives equals
+    what a file recorder writes from the same pipeline outputs, byte for byte."""
     from go2_safety.experiment.annotations import AnnotatedRecorder
     from go2_safety.experiment.pipeline import Pipeline
     from go2_safety.experiment.replay import CAMERA_TOPIC, POSE_TOPIC, _image_payload, _jpeg_or_none, replay_config
@@ -159,7 +161,7 @@ def test_without_a_file_the_frame_is_built_off_the_loop_from_references_byte_for
     topics = ["/camera/image", "/robot/pose", "/perception/occupancy", "/safety/h", "/scene", "/camera/annotations",
               "/planner/command", "/planner/diagnostics"]
     got: dict[str, list[bytes]] = {}
-    with LiveView("127.0.0.1", 0, config=LiveViewConfig(max_rate_hz={})) as view:
+    with LiveView("127.0.0.1", 0, config=LiveViewConfig(max_rate_hz={}, build_without_file=build)) as view:
         with connect_when_up(view.url, time.monotonic() + 60) as client, \
                 AnnotatedRecorder(tmp_path / "file.mcap", cfg, "mpc-dcbf") as file_rec, \
                 AnnotatedRecorder(None, cfg, "mpc-dcbf", live=view) as live_rec:
@@ -192,6 +194,7 @@ def test_without_a_file_the_frame_is_built_off_the_loop_from_references_byte_for
                 if r is not None:
                     got.setdefault(r.topic, []).append(r.payload)
     assert view.stats()["errors"] == 0 and view.stats()["dropped"] == 0
+    assert (view.stats()["deferred"] > 0) == (build == "publisher")
     file_msgs: dict[str, list[bytes]] = {}
     for fm in RecordingReader(tmp_path / "file.mcap").messages(topics, decode=False):
         if fm.stamp > subscribed_from + 1e-9:  # the frames after the one that opened the channels

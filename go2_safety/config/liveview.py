@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator
 
 from go2_safety.config._base import PositiveFloat, Section
@@ -18,6 +20,11 @@ class LiveViewConfig(Section):
                                                 "in between go out together (each wake-up of the publisher and of "
                                                 "the server's threads costs ~0.1 ms CPU on a loaded machine; the "
                                                 "view shows a frame up to this much later) [s]")
+    build_without_file: Literal["loop", "publisher"] = Field(
+        "loop", description="with no MCAP file (--no-record), where a subscribed channel's messages are built: "
+                            "'loop' (on the control loop's thread, after the command) or 'publisher' (on the live "
+                            "view's thread, from references the loop hands over; it holds the GIL ~1.3 ms per frame "
+                            "while the loop runs, which measured worse for frame -> command)")
     max_rate_hz: dict[str, PositiveFloat] = Field(
         default_factory=lambda: {"foxglove.Grid": 10.0},
         description="per-channel rate limit of the live view [Hz], keyed by topic ('/safety/h') or schema name "

@@ -15,9 +15,11 @@ Channels (Foxglove schemas where one exists):
 Extra channels (ground truth, bridge faults) are written by the callers with ``write_json``.
 
 With a live view (:class:`go2_safety.liveview.LiveView`) and a file, the file's bytes are
-handed to the view. With a live view and no file (``--no-record``), :meth:`AnnotatedRecorder.frame`
-only hands the view references to the frame's existing objects and every message is built on
-the view's publisher thread, for subscribed channels only (:mod:`go2_safety.liveview.server`).
+handed to the view. With a live view and no file (``--no-record``) only the channels a client
+subscribes to are built: on the loop thread after the command by default, or, with
+``liveview.build_without_file: publisher``, on the view's publisher thread from references to
+the frame's existing objects (:meth:`AnnotatedRecorder.frame` then only hands those over; see
+:mod:`go2_safety.liveview.server` for why that is not the default).
 """
 
 from __future__ import annotations
@@ -47,8 +49,10 @@ class AnnotatedRecorder:
         """``path`` None: no file, only the live view (a :class:`go2_safety.liveview.LiveView`) is fed."""
         rc = config.recording
         meta = {"controller": controller, "config": config.model_dump_json(), **(metadata or {})}
-        # no file: build everything on the live view's publisher thread (the loop only hands off references)
-        self._defer = getattr(live, "defer", None) if path is None else None
+        # no file and the live view says so (liveview.build_without_file: publisher): build everything on its
+        # publisher thread, the loop only hands off references; else on the loop thread, subscribed channels only
+        self._defer = (getattr(live, "defer", None)
+                       if path is None and getattr(live, "build_without_file", "loop") == "publisher" else None)
         self.live = live
         self.rec = Recorder(path, chunk_size=rc.chunk_size, compression=rc.compression, metadata=meta,
                             live=live.direct if self._defer is not None else live, flush_interval_s=rc.flush_interval_s)
@@ -126,23 +130,28 @@ class AnnotatedRecorder:
         # Entities with fixed ids, written every frame (possibly empty), so nothing stale stays on screen.
         centroids = np.zeros((0, 2)) if p is None else np.asarray(p.centroids, dtype=float).reshape(-1, 2)
         plan = cmd.plan if cmd.plan.shape[0] > 1 else np.array([[x, y], [x, y]])
-        resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
-        active = np.flatnonzero(resid <= ACTIVE_TOL)
-        active_xy = cmd.plan[active + 1] if active.size else np.zeros((0, 2))
-        rec.write_scene("/scene", stamp, [
-            Box("robot", (x, y, self._body[2] / 2), self._body, yaw),
-            Spheres("obstacles", np.c_[centroids, np.full(len(centroids), 0.11)], 0.11, (1.0, 0.5, 0.0, 0.8)),
-            Polyline("plan", plan, (0.1, 0.8, 0.3, 1.0), 0.02),
-            Spheres("dcbf_active", np.c_[active_xy, np.full(len(active_xy), 0.03)], 0.045, (0.9, 0.1, 0.6, 0.9)),
-        ])
-        self._annotate_image(capture, camera, (x, y), centroids, cmd.plan, active_xy)
+        want_scene, want_diag = rec.wants("/scene"), rec.wants("/planner/diagnostics")
+        if want_scene or want_diag or rec.wants("/camera/annotations"):  # (a file wants everything)
+            resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
+            active = np.flatnonzero(resid <= ACTIVE_TOL)
+            active_xy = cmd.plan[active + 1] if active.size else np.zeros((0, 2))
+            if want_scene:
+                rec.write_scene("/scene", stamp, [
+                    Box("robot", (x, y, self._body[2] / 2), self._body, yaw),
+                    Spheres("obstacles", np.c_[centroids, np.full(len(centroids), 0.11)], 0.11, (1.0, 0.5, 0.0, 0.8)),
+                    Polyline("plan", plan, (0.1, 0.8, 0.3, 1.0), 0.02),
+                    Spheres("dcbf_active", np.c_[active_xy, np.full(len(active_xy), 0.03)], 0.045, (0.9, 0.1, 0.6, 0.9)),
+                ])
+            self._annotate_image(capture, camera, (x, y), centroids, cmd.plan, active_xy)
         vx_m, vy_m = self._velocity.update(stamp, x, y)
-        self.write_json("/robot/velocity", stamp, {"stamp": stamp, "vx": vx_m, "vy": vy_m, "speed": float(np.hypot(vx_m, vy_m)),
+        rec.write_json("/robot/velocity", stamp, {"stamp": stamp, "vx": vx_m, "vy": vy_m, "speed": float(np.hypot(vx_m, vy_m)),
                                                    "source": "successive poses"}, VELOCITY_SCHEMA)
-        self.write_json("/planner/command", stamp, {"stamp": capture, "vx": float(cmd.u[0]), "vy": float(cmd.u[1]),
+        rec.write_json("/planner/command", stamp, {"stamp": capture, "vx": float(cmd.u[0]), "vy": float(cmd.u[1]),
                                                     "speed": float(np.hypot(cmd.u[0], cmd.u[1])),
                                                     "status": cmd.status}, COMMAND_SCHEMA)
-        self.write_json("/planner/diagnostics", stamp, {
+        if not want_diag:
+            return
+        rec.write_json("/planner/diagnostics", stamp, {
             "stamp": capture, "controller": self.controller, "alpha": self.alpha, "h": _finite(cmd.h),
             "solve_time_s": cmd.timings_ms.get("planner", 0.0) * 1e-3,
             "slack": cmd.slack, "status": cmd.status, "detail": cmd.detail,

@@ -18,8 +18,10 @@ that matters.
 
 Per condition: ``off`` / ``on`` (median and p99 of frame -> command and of the whole loop
 iteration incl. recording [ms]; the loop thread's CPU time in frame -> command, and the
-whole process's CPU time in it [ms]), the per-pass differences on - off of the frame ->
-command median, of the loop thread's CPU median and of the process CPU median, and the
+whole process's CPU time in it [ms]; the loop thread's CPU time in the recorder's
+``frame()``, where the hand-off happens), the per-pass differences on - off of the frame ->
+command median, of the loop thread's CPU median, of the process CPU median and of the
+recorder's loop-thread CPU (the hand-off's own cost), and the
 median of each over the passes (``median_difference_ms``: the criterion); the CPU time of the
 live view's threads (publisher + the SDK's server threads; the publisher alone, the only one
 that takes the GIL) and of the client process per frame with the view on [ms]. CPU times come from ``/proc/<pid>/task/<tid>/schedstat`` and
@@ -75,6 +77,7 @@ class _Gate:
     def __init__(self, view) -> None:
         self.view = view
         self.direct = view.direct
+        self.build_without_file = view.build_without_file
         self.on = False
 
     def advertise(self, spec) -> None:
@@ -156,7 +159,7 @@ def _one_pass(cfg: Config, msgs, controller: str, out: Path | None, gate: _Gate,
 
     pipeline = Pipeline(cfg, controller)
     pose = tuple(float(v) for v in cfg.arena.goal) + (0.0,)
-    res = {m: {"step": [], "loop": [], "cpu": [], "proc": []} for m in ("off", "on")}
+    res = {m: {"step": [], "loop": [], "cpu": [], "proc": [], "rec_cpu": []} for m in ("off", "on")}
     period = 1.0 / fps
     n = 0
     with AnnotatedRecorder(out, cfg, controller, {"bench": "liveview"}, live=gate) as rec:
@@ -176,12 +179,13 @@ def _one_pass(cfg: Config, msgs, controller: str, out: Path | None, gate: _Gate,
             cmd = pipeline.step(msg.stamp, _image_payload(msg), pose)
             w1, c1, p1 = time.perf_counter(), time.thread_time(), time.process_time()
             rec.frame(msg.stamp, _jpeg_or_none(msg), pose, cmd, pipeline)
-            w2 = time.perf_counter()
+            w2, c2 = time.perf_counter(), time.thread_time()
             r = res[mode]
             r["step"].append((w1 - w0) * 1e3)
             r["loop"].append((w2 - w0) * 1e3)
             r["cpu"].append((c1 - c0) * 1e3)
             r["proc"].append((p1 - p0) * 1e3)
+            r["rec_cpu"].append((c2 - c1) * 1e3)
     gate.on = False
     return res
 
@@ -193,6 +197,7 @@ def _stats(r: dict[str, list[float]]) -> dict:
             "frame_to_command_loop_thread_cpu_median_ms": round(float(np.median(r["cpu"])), 3),
             "frame_to_command_process_cpu_median_ms": round(float(np.median(r["proc"])), 3),
             "loop_iteration_median_ms": round(float(np.median(lp)), 3),
+            "recording_loop_thread_cpu_median_ms": round(float(np.median(r["rec_cpu"])), 3),
             "loop_iteration_p99_ms": round(float(np.percentile(lp, 99)), 3)}
 
 
@@ -201,7 +206,7 @@ def _median_diff(res, key: str) -> float:
 
 
 def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf", passes: int = 8,
-                   block: int = 15, fps: float | None = None, record: bool = True) -> dict:
+                   block: int = 15, fps: float | None = None, record: bool = True, build: str | None = None) -> dict:
     """See the module docstring; ``passes`` timed passes (alternately without and with a subscribed
     client) after one warm-up pass, the view toggled every ``block`` frames."""
     from go2_safety.experiment.replay import CAMERA_TOPIC, POSE_TOPIC, replay_config
@@ -212,12 +217,15 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
         raise InputError(f"passes must be >= 2 (both conditions) and block >= 1, got {passes}, {block}")
     reader = RecordingReader(recording)
     cfg = replay_config(config, reader, CAMERA_TOPIC)
+    if build is not None:  # where a recorder without a file builds the messages ('loop' | 'publisher')
+        cfg = cfg.replace(liveview=cfg.liveview.replace(build_without_file=build))
     msgs = list(reader.messages([CAMERA_TOPIC, POSE_TOPIC]))
     rate = fps or cfg.camera.fps
     load_before = os.getloadavg()
     t_start = time.time()
-    acc = {c: {m: {"step": [], "loop": [], "cpu": [], "proc": []} for m in ("off", "on")} for c in CONDITIONS}
-    diffs = {c: {"step": [], "cpu": [], "proc": []} for c in CONDITIONS}
+    acc = {c: {m: {"step": [], "loop": [], "cpu": [], "proc": [], "rec_cpu": []} for m in ("off", "on")}
+           for c in CONDITIONS}
+    diffs = {c: {"step": [], "cpu": [], "proc": [], "rec_cpu": []} for c in CONDITIONS}
     view_cpu = {c: 0 for c in CONDITIONS}
     pub_cpu = {c: 0 for c in CONDITIONS}
     client_cpu = {c: 0 for c in CONDITIONS}
@@ -250,13 +258,13 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
                 for mode in ("off", "on"):
                     for key, vals in res[mode].items():
                         acc[cond][mode][key] += vals
-                for key in ("step", "cpu", "proc"):
+                for key in ("step", "cpu", "proc", "rec_cpu"):
                     diffs[cond][key].append(_median_diff(res, key))
             live_stats = {k: v - base.get(k, 0) for k, v in view.stats().items()}
         finally:
             client_stats = client.close()
     out_json = {"bench": "liveview", "recording": recording, "controller": controller, "fps": rate,
-                "record": record, "passes": passes, "block_frames": block,
+                "record": record, "build_without_file": cfg.liveview.build_without_file, "passes": passes, "block_frames": block,
                 "started_utc": time.strftime("%H:%M:%S", time.gmtime(t_start)),
                 "wall_s": round(time.time() - t_start, 1)}
     for cond in CONDITIONS:
@@ -270,6 +278,8 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
             "loop_thread_cpu_difference_ms": round(float(np.median(d["cpu"])), 3),
             "pass_process_cpu_differences_ms": d["proc"],
             "process_cpu_difference_ms": round(float(np.median(d["proc"])), 3),
+            "pass_recording_loop_thread_cpu_differences_ms": d["rec_cpu"],
+            "recording_loop_thread_cpu_difference_ms": round(float(np.median(d["rec_cpu"])), 3),
             "live_view_threads_cpu_ms_per_frame_on": round(view_cpu[cond] / 1e6 / n_on, 4),
             "publisher_thread_cpu_ms_per_frame_on": round(pub_cpu[cond] / 1e6 / n_on, 4),
             "client_process_cpu_ms_per_frame_on": round(client_cpu[cond] / 1e6 / n_on, 4),

@@ -12,10 +12,16 @@ What the control loop's thread does (the hand-off, nothing else):
 - :meth:`LiveView.offer` (a recorder that writes a file: the message's bytes exist already,
   the file needs them) appends a reference to those bytes to a bounded deque, unless the
   channel is open and no client subscribes to it (then nothing is handed off at all);
-- :meth:`LiveView.defer` (a recorder without a file, e.g. ``--no-record``: nothing is
-  serialised for a file) appends a call and references to the frame's already existing
-  objects (JPEG bytes, pose, command, perception result, h field); the messages are built
-  and serialised on the publisher thread, and only for channels a client subscribes to;
+- with no file (``--no-record``) a recorder asks :meth:`wants` first and builds nothing for a
+  channel no client subscribes to (or that its rate limit would drop); what it does build it
+  builds on the loop thread after the command, by default. :meth:`LiveView.defer` is the
+  other way (``liveview.build_without_file: publisher``; ``sim-go2`` uses it): the loop
+  appends a call and references to the frame's existing objects (JPEG bytes, pose, command,
+  perception result, h field: fresh or read-only per frame) and the messages are built on the
+  publisher thread. It is not the default because building a frame's messages is ~1.3 ms of
+  Python that holds the GIL, and on the publisher thread it holds it while the loop runs:
+  ``bench liveview --no-record`` measured frame -> command +9 ms with a subscribed client at a
+  load of 10-12 that way (a GIL holder that the loaded machine preempts stalls the loop);
 - :meth:`hold` / :meth:`release` around one frame's messages, so the publisher thread
   wakes after the frame's last message, and at most every ``publish_period_s`` (30 ms: every
   other frame at 60 fps; the frames in between go out together).
@@ -127,6 +133,7 @@ class LiveView:
         self.port = self._server.port
         self.event_topics = frozenset(event_topics)
         self.max_rate_hz = dict(cfg.max_rate_hz)
+        self.build_without_file = cfg.build_without_file
         self._queue: deque[tuple] = deque(maxlen=queue_size)
         self._specs: dict[str, ChannelSpec] = {}
         self._pending_specs: deque[ChannelSpec] = deque()
@@ -176,6 +183,8 @@ class LiveView:
             self.unsubscribed += 1
             return
         self._put((topic, time.time_ns(), data))
+        if topic in self.event_topics:  # stops and faults go out now, not with the next frame
+            self._signal(force=True)
 
     def defer(self, fn, *args) -> None:
         """Run ``fn(*args)`` on the publisher thread (``args``: references the loop will not change afterwards)."""
@@ -183,9 +192,10 @@ class LiveView:
         self._put((fn, time.time_ns(), args))
 
     def wants(self, topic: str) -> bool:
-        """False when ``topic``'s channel is open and no client subscribes to it (a recorder then builds nothing)."""
+        """False when ``topic``'s channel is open and no client subscribes to it, or its rate limit would
+        drop a message now (a recorder without a file then builds nothing)."""
         ch = self._channels.get(topic)
-        return ch is None or ch.has_sinks()
+        return ch is None or (ch.has_sinks() and self._due(topic, time.time_ns()))
 
     def hold(self) -> None:
         """Do not wake the publisher until :meth:`release` (one wake-up per frame instead of one per message)."""
@@ -205,11 +215,11 @@ class LiveView:
         if not self._held:
             self._signal()
 
-    def _signal(self) -> None:
-        if self._signalled:
+    def _signal(self, force: bool = False) -> None:
+        if self._signalled or (self._held and not force):
             return
         now = time.monotonic()
-        if now - self._last_signal < self.publish_period_s:
+        if not force and now - self._last_signal < self.publish_period_s:
             return  # the next frame's release() (or the idle wake-up) takes these along
         self._last_signal = now
         self._signalled = True

@@ -73,7 +73,10 @@ def register(reg) -> None:
                         "subscribed client (a multiple of 4 balances the on/off phases) [-]")
     p.add_argument("--block", type=count(1, 10_000), default=15, help="frames between turning the live view on and off [-]")
     p.add_argument("--no-record", action="store_true",
-                   help="no MCAP file: the live view builds every message itself, on its publisher thread")
+                   help="no MCAP file: only the subscribed channels are built, for the live view alone")
+    p.add_argument("--build-without-file", choices=("loop", "publisher"), default=None,
+                   help="with --no-record: build on the loop thread after the command, or on the live view's "
+                        "publisher thread (default: the config's liveview.build_without_file)")
 
 
 def _config(path: str | None) -> Config:
@@ -201,7 +204,7 @@ def _bench_live(args: argparse.Namespace) -> int:
     if args.controller not in CONTROLLERS:
         raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {args.controller!r}")
     res = bench_liveview(experiment_config(args.config), args.recording, args.controller, args.passes,
-                         args.block, record=not args.no_record)
+                         args.block, record=not args.no_record, build=args.build_without_file)
     print(json.dumps(res) if args.json else json.dumps(res, indent=2))
     return 0
 
