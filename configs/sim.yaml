@@ -66,6 +66,9 @@ recording:
   enabled: true
   out_dir: out/recordings
 
+liveview:                     # --foxglove (the MCAP file is never throttled)
+  max_rate_hz: {foxglove.Grid: 10.0}   # per topic or schema name [Hz]; channels not named (the camera) go at their rate
+
 pose:                         # the robot's arena pose (never raw odometry)
   source: natnet              # natnet | aruco | zenoh | odometry (needs a registration) | truth (simulator only)
   stale_s: 0.1                # an older pose stops the robot through the watchdog [s]
