@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from go2_safety.errors import InputError
+from go2_safety.planning.field_query import field_value_gradient
 from go2_safety.safety_function import SafetyFunction
 
 Array = NDArray[np.float64]
@@ -127,7 +128,12 @@ def as_list(h: SafetyFunction | Sequence[SafetyFunction], count: int) -> list[Sa
 
 
 def query(h: SafetyFunction, points: Array, t: ArrayLike, gradient: bool = True) -> tuple[Array, Array | None]:
-    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked."""
+    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked.
+
+    A ``poisson_h.SafetyField`` is queried in one compiled pass (:mod:`.field_query`)."""
+    fast = field_value_gradient(h, points, t)
+    if fast is not None:
+        return fast if gradient else (fast[0], None)
     m, d = points.shape
     val = np.asarray(h.value(points, t), dtype=np.float64)
     if val.shape != (m,):

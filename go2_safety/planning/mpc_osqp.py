@@ -32,38 +32,11 @@ from numpy.typing import ArrayLike
 from go2_safety.errors import InputError
 from go2_safety.planning.constraints import as_list, query
 from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult, stage_costs
+from go2_safety.planning.qp_layout import FullLayout, PositionLayout
+from go2_safety.planning.rti_kernels import interp_rows, shift_blocks
 
 _OK = {osqp.SolverStatus.OSQP_SOLVED}
 _MAYBE = {osqp.SolverStatus.OSQP_SOLVED_INACCURATE, osqp.SolverStatus.OSQP_MAX_ITER_REACHED}
-INF = 1e30
-
-
-class _Pattern:
-    """COO entries appended block by block; ``slices`` remember where each block lives."""
-
-    def __init__(self) -> None:
-        self.rows: list[np.ndarray] = []
-        self.cols: list[np.ndarray] = []
-        self.vals: list[np.ndarray] = []
-        self.size = 0
-        self.slices: dict[str, slice] = {}
-
-    def add(self, name: str, rows: np.ndarray, cols: np.ndarray, vals: float | np.ndarray = 0.0) -> None:
-        rows, cols = np.ravel(rows), np.ravel(cols)
-        self.rows.append(rows)
-        self.cols.append(cols)
-        self.vals.append(np.broadcast_to(np.asarray(vals, dtype=np.float64), rows.shape).copy())
-        self.slices[name] = slice(self.size, self.size + rows.size)
-        self.size += rows.size
-
-    def csc(self, shape: tuple[int, int]) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
-        """The CSC matrix, the natural-order value buffer and perm with csc.data = buf[perm]."""
-        rows, cols = np.concatenate(self.rows), np.concatenate(self.cols)
-        ids = sp.coo_matrix((np.arange(1, self.size + 1, dtype=np.float64), (rows, cols)), shape=shape).tocsc()
-        if ids.nnz != self.size:
-            raise RuntimeError("internal error: duplicate entries in the QP constraint pattern")
-        perm = ids.data.astype(np.int64) - 1
-        return ids, np.concatenate(self.vals), perm
 
 
 class FastOSQP:
@@ -129,19 +102,6 @@ class WarmStart:
         return self.blend == 1.0 and self.noise == 0.0
 
 
-def interpolate_rows(rows: Array, tau: float) -> Array:
-    """Rows (K, w) of a sequence sampled every step, read at steps tau, tau + 1, ..., tau + K - 1.
-
-    Linear interpolation; past the last row the last row is held. Shape (K, w).
-    """
-    k = rows.shape[0]
-    whole = int(math.floor(tau))
-    frac = tau - whole
-    idx = np.minimum(whole + np.arange(k), k - 1)
-    nxt = np.minimum(idx + 1, k - 1)
-    return (1.0 - frac) * rows[idx] + frac * rows[nxt]
-
-
 class RTIPlanner(Planner):
     """SQP-RTI MPC+DCBF on OSQP. ``alpha = 0`` in the spec gives state-constrained MPC.
 
@@ -156,6 +116,9 @@ class RTIPlanner(Planner):
     ``warm_start`` (:class:`WarmStart`) sets how the previous plan becomes the next
     linearisation point; the plan is always shifted by the time elapsed since the last step
     (a step later than the horizon, or earlier than the last, starts cold).
+    ``layout`` (:mod:`go2_safety.planning.qp_layout`): 'position' (inputs eliminated; linear
+    models with a square invertible B, the Go2's single integrator), 'full' (any model), or
+    'auto' (position where it applies).
     """
 
     def __init__(
@@ -165,6 +128,7 @@ class RTIPlanner(Planner):
         cold_iters: int = 10,
         extra_iter_tol: float | None = None,
         warm_start: WarmStart | None = None,
+        layout: str = "auto",
         **osqp_settings: object,
     ) -> None:
         self.spec = spec
@@ -183,77 +147,35 @@ class RTIPlanner(Planner):
             check_termination=5, adaptive_rho_interval=25, scaling=10, rho=0.02,
         )
         self.settings.update(osqp_settings)
+        self.layout_kind = layout
         self._build()
+        N = spec.horizon
+        self._pos = np.asarray(mdl.position_index)
+        self._steps = np.arange(N + 1)
+        self._ramp = np.linspace(0.0, 1.0, N + 1)[:, None]
+        self._w_terminal = spec.state_weights(terminal=True)
+        lay, nh = self.layout, spec.num_h
+        blocks = [(lay.rows[key].start, w) for key, w in lay.dual_blocks]
+        blocks += [(lay.rows["cbf"].start, nh), (lay.rows["sl"].start, nh)]  # their first N nh rows
+        self._z_blocks = (np.array([lay.slack_offset]), np.array([nh]))
+        self._y_blocks = (np.array([b[0] for b in blocks]), np.array([b[1] for b in blocks]))
         self._solver: FastOSQP | None = None
         self.reset()
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
-        s, mdl = self.spec, self.spec.model
-        N, n, m, d, nh = s.horizon, mdl.n, mdl.m, mdl.d, s.num_h
-        pos = np.asarray(mdl.position_index)
-        self.nx, self.nu, self.ns = (N + 1) * n, N * m, s.n_slack
-        self.nz = self.nx + self.nu + self.ns
-        iu, isl = self.nx, self.nx + self.nu
-        r_dyn = n
-        r_cbf = r_dyn + N * n
-        r_box = r_cbf + self.ns
-        r_sl = r_box + N * m
-        self.nrows = r_sl + self.ns
-        self._rows = dict(
-            dyn=slice(r_dyn, r_cbf), cbf=slice(r_cbf, r_box), box=slice(r_box, r_sl), sl=slice(r_sl, self.nrows)
-        )
-
-        pat = _Pattern()
-        ar = np.arange
-        pat.add("x0", ar(n), ar(n), 1.0)
-        i_, a_ = np.meshgrid(ar(N), ar(n), indexing="ij")
-        pat.add("dyn_next", r_dyn + i_ * n + a_, (i_ + 1) * n + a_, 1.0)
-        pat.add("slack", r_cbf + ar(self.ns), isl + ar(self.ns), 1.0)
-        pat.add("box", r_box + ar(N * m), iu + ar(N * m), 1.0)
-        pat.add("slack_pos", r_sl + ar(self.ns), isl + ar(self.ns), 1.0)
-        i_, a_, b_ = np.meshgrid(ar(N), ar(n), ar(n), indexing="ij")
-        pat.add("negA", r_dyn + i_ * n + a_, i_ * n + b_)
-        i_, a_, b_ = np.meshgrid(ar(N), ar(n), ar(m), indexing="ij")
-        pat.add("negB", r_dyn + i_ * n + a_, iu + i_ * m + b_)
-        i_, j_, c_ = np.meshgrid(ar(N), ar(nh), ar(d), indexing="ij")
-        pat.add("g_next", r_cbf + i_ * nh + j_, (i_ + 1) * n + pos[c_])
-        pat.add("g_prev", r_cbf + i_ * nh + j_, i_ * n + pos[c_])
-        if s.terminal_margin is not None:
-            j_, c_ = np.meshgrid(ar(nh), ar(d), indexing="ij")
-            pat.add("g_term", r_cbf + N * nh + j_, N * n + pos[c_])
-        self._A, self._abuf, self._perm = pat.csc((self.nrows, self.nz))
-        self._sl = pat.slices
-        if mdl.linear:
-            self._write_jacobians(*mdl.jacobians(np.zeros((N, n)), np.zeros((N, m))))
-
-        # Cost: 0.5 z'Pz + q'z with P constant (weights), q depending on goal and u_prev.
-        w = np.concatenate([np.tile(s.state_weights(), N), s.state_weights(terminal=True)])
-        diag = np.concatenate([2.0 * w, np.full(self.nu, 2.0 * s.r), np.full(self.ns, 2.0 * s.slack_quadratic)])
-        P = sp.diags(diag).tolil()
-        if s.r_rate > 0:
-            for i in range(N):
-                for b in range(m):
-                    k = iu + i * m + b
-                    P[k, k] += 2.0 * s.r_rate * (2.0 if i < N - 1 else 1.0)
-                    if i > 0:
-                        P[k - m, k] += -2.0 * s.r_rate
-        self._P = sp.triu(P.tocsc(), format="csc")
-        self._wx = w
-        self._q = np.zeros(self.nz)
-        self._q[isl:] = s.slack_penalty
-        self._l = np.zeros(self.nrows)
-        self._u = np.zeros(self.nrows)
-        self._l[self._rows["cbf"]] = 0.0
-        self._u[self._rows["cbf"]] = INF
-        self._l[self._rows["box"]] = np.tile(s.u_lower, N)
-        self._u[self._rows["box"]] = np.tile(s.u_upper, N)
-        self._l[self._rows["sl"]] = 0.0
-        self._u[self._rows["sl"]] = INF
-
-    def _write_jacobians(self, A: Array, B: Array) -> None:
-        self._abuf[self._sl["negA"]] = -np.asarray(A).reshape(-1)
-        self._abuf[self._sl["negB"]] = -np.asarray(B).reshape(-1)
+        lay = self.layout_kind
+        if lay not in ("auto", "full", "position"):
+            raise InputError(f"layout must be 'auto', 'full' or 'position', got {lay!r}")
+        if lay == "auto":
+            lay = "position" if PositionLayout.applies(self.spec) else "full"
+        if lay == "position" and not PositionLayout.applies(self.spec):
+            raise InputError(
+                f"layout 'position' needs a linear model with a square invertible B; {type(self.spec.model).__name__} "
+                "is not: use layout 'full' or 'auto'"
+            )
+        self.layout = PositionLayout(self.spec) if lay == "position" else FullLayout(self.spec)
+        self.nz, self.nrows = self.layout.nz, self.layout.nrows
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -285,16 +207,13 @@ class RTIPlanner(Planner):
     def step(self, x: ArrayLike, t: float, h, goal: ArrayLike) -> PlanResult:
         """One control step at state x (n,), time t [s], safety function(s) h, goal (d,) [m]."""
         t0 = time.perf_counter()
-        s, mdl = self.spec, self.spec.model
+        s, mdl, lay = self.spec, self.spec.model, self.layout
         xk = mdl.check_state(x)
         hs = as_list(h, s.num_h)
         xg = s.goal_state(goal)
         times = s.times(float(t))
-        N = s.horizon
         xbar, ubar = self._initial_guess(float(t), xk, xg)
-
-        self._q[: self.nx] = -2.0 * self._wx * np.tile(xg, N + 1)
-        self._q[self.nx : self.nx + mdl.m] = -2.0 * s.r_rate * self._u_prev
+        lay.set_cost(xg, xk, self._u_prev)
         iters = 0
         h_now = 0.0
         n_sqp = s.sqp_iters if self._warm else self.cold_iters
@@ -310,9 +229,9 @@ class RTIPlanner(Planner):
             qps += 1
             if z is None:
                 return self._fail(xk, h_now, t0, iters, text)
-            xs, us = z[: self.nx].reshape(N + 1, mdl.n), z[self.nx : self.nx + self.nu].reshape(N, mdl.m)
+            xs, us = lay.unpack(z, xk)
             if search:
-                found = self._line_search(xbar, ubar, xs, us, hs, times, xg)
+                found = self._line_search(xbar, ubar, xs, us, hs, times, xg, hv)
                 if found is None:  # no merit decrease: keep the first QP's plan (as RTI), or the last iterate
                     if qps > 1:
                         xs, us = xbar, ubar
@@ -324,7 +243,7 @@ class RTIPlanner(Planner):
                 break
             # relinearise at the new plan (RTI's extra full-step QP when the plan moved a lot)
             xbar, ubar = xs, us
-        slack = max(0.0, float(z[self.nx + self.nu :].max())) if self.ns else 0.0
+        slack = max(0.0, float(z[lay.slack_offset :].max())) if lay.ns else 0.0
         status = "slack" if slack > s.slack_tol else "solved"
         u = np.clip(us[0], s.u_lower, s.u_upper)
         self._u_prev = u
@@ -337,51 +256,40 @@ class RTIPlanner(Planner):
 
     def _moved(self, xs: Array, xbar: Array) -> float:
         """Largest change of a planned position between linearisation point and QP plan [m]."""
-        mdl = self.spec.model
-        return float(np.abs(mdl.position(xs) - mdl.position(xbar)).max())
+        pos = self._pos
+        return float(np.abs(xs[:, pos] - xbar[:, pos]).max())
+
+    def _query_all(self, hs: list, p: Array, times: Array, gradient: bool = True) -> tuple[Array, Array | None]:
+        """h (N+1, nh) and, with ``gradient``, dh/dp (N+1, nh, d) at positions p (N+1, d)."""
+        if len(hs) == 1:
+            v, g = query(hs[0], p, times, gradient)
+            return v[:, None], (g[:, None, :] if gradient else None)
+        out = [query(f, p, times, gradient) for f in hs]
+        hv = np.stack([o[0] for o in out], axis=1)
+        return hv, (np.stack([o[1] for o in out], axis=1) if gradient else None)
 
     def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> Array:
-        """Write A data and l/u for the linearisation at (xbar, ubar); returns h (N+1, nh)."""
-        s, mdl = self.spec, self.spec.model
-        N, n, nh, alpha = s.horizon, mdl.n, s.num_h, s.alpha
-        pbar = mdl.position(xbar)
-        hv = np.empty((N + 1, nh))
-        G = np.empty((N + 1, nh, mdl.d))
-        for j, f in enumerate(hs):
-            hv[:, j], G[:, j, :] = query(f, pbar, times)
-        gp = np.einsum("ijc,ic->ij", G, pbar)
-        buf = self._abuf
-        buf[self._sl["g_next"]] = G[1:].reshape(-1)
-        buf[self._sl["g_prev"]] = (-alpha * G[:-1]).reshape(-1)
-        rows = self._rows
-        lcbf = self._l[rows["cbf"]]  # a view: written in place
-        lcbf[: N * nh] = (-hv[1:] + gp[1:] + alpha * (hv[:-1] - gp[:-1])).reshape(-1)
-        if s.terminal_margin is not None:
-            buf[self._sl["g_term"]] = G[N].reshape(-1)
-            lcbf[N * nh :] = s.terminal_margin - hv[N] + gp[N]
-        c = np.zeros((N, n))
-        if not mdl.linear:
-            A, B = mdl.jacobians(xbar[:-1], ubar)
-            self._write_jacobians(A, B)
-            c = mdl.step(xbar[:-1], ubar) - np.einsum("kab,kb->ka", A, xbar[:-1]) - np.einsum("kab,kb->ka", B, ubar)
-        self._l[:n] = self._u[:n] = xk
-        self._l[rows["dyn"]] = self._u[rows["dyn"]] = c.reshape(-1)
+        """Write the QP linearised at (xbar, ubar); returns h (N+1, nh) along xbar."""
+        pbar = xbar[:, self._pos]
+        hv, G = self._query_all(hs, pbar, times)
+        gp = np.einsum("ijc,ic->ij", G, pbar) if G.shape[1] > 1 else (G[:, 0, :] * pbar).sum(axis=1)[:, None]
+        lay = self.layout
+        lay.linearise(xbar, ubar, xk, G, hv, gp)
         if self._z is None:
-            z = np.concatenate([xbar.reshape(-1), ubar.reshape(-1), np.zeros(self.ns)])
+            self._z = lay.primal(xbar, ubar)
         else:
-            z = self._z
-            z[:n] = xk
-        self._z = z
+            lay.fix_initial(self._z, xk)
         return hv
 
     def _solve(self) -> tuple[Array | None, int, str]:
         """Solve the QP in place; (z or None when failed, iterations, status text)."""
-        Ax = self._abuf[self._perm]
+        lay = self.layout
+        Ax = lay.ax()
         if self._solver is None:
-            self._A.data = Ax.copy()
-            self._solver = FastOSQP(self._P, self._q, self._A, self._l, self._u, **self.settings)
+            lay.A.data = Ax.copy()
+            self._solver = FastOSQP(lay.P, lay.q, lay.A, lay.l, lay.u, **self.settings)
         else:
-            self._solver.update(self._q, self._l, self._u, Ax)
+            self._solver.update(lay.q, lay.l, lay.u, Ax)
         self._solver.warm_start(self._z, self._y if self._y is not None else np.zeros(self.nrows))
         st, text, iters, prim_res, z, y = self._solver.solve()
         if (st in _OK or (st in _MAYBE and prim_res <= self.accept_residual)) and np.all(np.isfinite(z)):
@@ -402,28 +310,28 @@ class RTIPlanner(Planner):
             solve_time_s=time.perf_counter() - t0, iterations=iters, message=f"OSQP: {text}",
         )
 
-    def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array, mu: float) -> float:
-        """L1 merit: cost + mu (||dynamics defect||_1 + DCBF violation); mu above the QP duals."""
+    def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array, mu: float,
+               hv: Array | None = None) -> float:
+        """L1 merit: cost + mu (||dynamics defect||_1 + DCBF violation); mu above the QP duals.
+        ``hv`` (N+1, nh): h along xs when already known."""
         s, mdl = self.spec, self.spec.model
-        cost = float(stage_costs(s, xs, us, xg[list(mdl.position_index)], self._u_prev).sum())
-        cost += float((xs[-1] - xg) ** 2 @ s.state_weights(terminal=True))
-        defect = np.abs(xs[1:] - mdl.step(xs[:-1], us)).sum()
-        p = mdl.position(xs)
-        viol = 0.0
-        for f in hs:
-            hv, _ = query(f, p, times, gradient=False)
-            viol += np.maximum(0.0, s.alpha * hv[:-1] - hv[1:]).sum()
-            if s.terminal_margin is not None:
-                viol += max(0.0, s.terminal_margin - hv[-1])
+        cost = float(stage_costs(s, xs, us, xg[self._pos], self._u_prev).sum())
+        cost += float((xs[-1] - xg) ** 2 @ self._w_terminal)
+        defect = float(np.abs(xs[1:] - mdl.step(xs[:-1], us)).sum())
+        if hv is None:
+            hv, _ = self._query_all(hs, xs[:, self._pos], times, gradient=False)
+        viol = float(np.maximum(0.0, s.alpha * hv[:-1] - hv[1:]).sum())
+        if s.terminal_margin is not None:
+            viol += float(np.maximum(0.0, s.terminal_margin - hv[-1]).sum())
         return cost + mu * (defect + viol)
 
-    def _line_search(self, xbar, ubar, xs, us, hs, times, xg):
+    def _line_search(self, xbar, ubar, xs, us, hs, times, xg, hv_bar=None):
         """Backtracking (1, 1/2, 1/4, 1/8) on the L1 merit from (xbar, ubar) toward the QP
         solution (xs, us): (accepted states, inputs, step length), or None if no trial
-        decreased the merit."""
+        decreased the merit. ``hv_bar``: h along xbar (from the linearisation)."""
         dx, du = xs - xbar, us - ubar
-        mu = max(self.spec.slack_penalty, 2.0 * float(np.abs(self._y).max()))
-        phi0 = self._merit(xbar, ubar, hs, times, xg, mu)
+        mu = max(self.spec.slack_penalty, 2.0 * float(np.abs(self.layout.merit_duals(self._y)).max()))
+        phi0 = self._merit(xbar, ubar, hs, times, xg, mu, hv_bar)
         tol = 1e-9 * max(1.0, abs(phi0))  # round-off and the QP tolerance: not a decrease to demand
         step = 1.0
         for _ in range(4):
@@ -456,17 +364,17 @@ class RTIPlanner(Planner):
         xbar[0] = xk
         ws = self.warm_start
         if not ws.plain:
-            pos = mdl.position(xk)
-            line = pos + np.linspace(0.0, 1.0, N + 1)[:, None] * (mdl.position(xg) - pos)
-            blended = ws.blend * mdl.position(xbar) + (1.0 - ws.blend) * line
+            pos = self._pos
+            p0 = xk[pos]
+            line = p0 + self._ramp * (xg[pos] - p0)
+            blended = ws.blend * xbar[:, pos] + (1.0 - ws.blend) * line
             if ws.noise > 0.0:
                 blended = blended + self._rng.uniform(-ws.noise, ws.noise, size=blended.shape)
-            blended[0] = pos
-            xbar[:, list(mdl.position_index)] = blended
+            blended[0] = p0
+            xbar[:, pos] = blended
             ubar = np.diff(blended, axis=0) / mdl.dt
         if self._z is not None:
-            self._z[: self.nx] = xbar.reshape(-1)
-            self._z[self.nx : self.nx + self.nu] = ubar.reshape(-1)
+            self.layout.write_primal(self._z, xbar, ubar)
         return xbar, ubar
 
     def _shift(self, xs: Array, us: Array, tau: float) -> tuple[Array, Array]:
@@ -474,23 +382,17 @@ class RTIPlanner(Planner):
 
         States past the plan's end follow F with the last input held; inputs and the slack
         and dual warm start are interpolated the same way (held past the end)."""
-        s, mdl = self.spec, self.spec.model
-        N, n, m, nh = s.horizon, mdl.n, mdl.m, s.num_h
+        mdl, N = self.spec.model, self.spec.horizon
+        whole = int(math.floor(tau))
+        frac = tau - whole
         extra = int(math.ceil(tau)) + 1
-        ext = [xs]
-        for _ in range(extra):
-            ext.append(mdl.step(ext[-1][-1:], us[-1:]))
-        xn = interpolate_rows(np.vstack(ext), tau)[: N + 1]
-        un = interpolate_rows(us, tau)
+        rows = [xs]
+        for _ in range(extra):  # past the plan's end: the last input held
+            rows.append(mdl.step(rows[-1][-1:], us[-1:]))
+        ext = np.vstack(rows)
+        xn = interp_rows(ext, whole, frac, N + 1)
+        un = interp_rows(us, whole, frac, N)
         if self._z is not None and self._y is not None:
-            z, y = self._z, self._y
-            sl = z[self.nx + self.nu :]
-            sl[: N * nh] = interpolate_rows(sl[: N * nh].reshape(N, nh), tau).reshape(-1)
-            for key, width in (("dyn", n), ("box", m)):
-                blk = y[self._rows[key]].reshape(N, width)
-                y[self._rows[key]] = interpolate_rows(blk, tau).reshape(-1)
-            for key in ("cbf", "sl"):
-                blk = y[self._rows[key]]
-                blk[: N * nh] = interpolate_rows(blk[: N * nh].reshape(N, nh), tau).reshape(-1)
-                y[self._rows[key]] = blk
+            shift_blocks(self._z, self._z_blocks[0], self._z_blocks[1], N, whole, frac)
+            shift_blocks(self._y, self._y_blocks[0], self._y_blocks[1], N, whole, frac)
         return xn, un
