@@ -16,6 +16,12 @@ step). Past the plan's end the last input is held. The authors' Go2 code additio
 blends the shifted plan with the straight line from the robot to the goal and adds a
 seeded uniform random offset (``WarmStart``), which breaks the head-on symmetry of a ball
 rolling straight at the robot.
+
+The QP's variables and rows are laid out by :mod:`go2_safety.planning.qp_layout`
+(velocity-input models: inputs eliminated, the plan's deviation from the linearisation point
+as variables); h and dh/dp of a Poisson ``SafetyField`` come from one compiled pass
+(:mod:`go2_safety.planning.field_query`), and the shift of plan, slack and duals from
+:mod:`go2_safety.planning.rti_kernels`.
 """
 
 from __future__ import annotations
@@ -31,9 +37,10 @@ from numpy.typing import ArrayLike
 
 from go2_safety.errors import InputError
 from go2_safety.planning.constraints import as_list, query
-from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult, stage_costs
+from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult
 from go2_safety.planning.qp_layout import FullLayout, PositionLayout
-from go2_safety.planning.rti_kernels import interp_rows, shift_blocks
+from go2_safety.planning.dynamics import LinearDynamics
+from go2_safety.planning.rti_kernels import extend_linear, interp_rows, shift_blocks
 
 _OK = {osqp.SolverStatus.OSQP_SOLVED}
 _MAYBE = {osqp.SolverStatus.OSQP_SOLVED_INACCURATE, osqp.SolverStatus.OSQP_MAX_ITER_REACHED}
@@ -153,7 +160,11 @@ class RTIPlanner(Planner):
         self._pos = np.asarray(mdl.position_index)
         self._steps = np.arange(N + 1)
         self._ramp = np.linspace(0.0, 1.0, N + 1)[:, None]
-        self._w_terminal = spec.state_weights(terminal=True)
+        self._w_rows = np.vstack([np.tile(spec.state_weights(), (N, 1)), spec.state_weights(terminal=True)])  # (N+1, n)
+        self._dt_steps = spec.times(0.0)
+        self._AB = (np.ascontiguousarray(mdl.A, dtype=np.float64), np.ascontiguousarray(mdl.B, dtype=np.float64)) \
+            if isinstance(mdl, LinearDynamics) else None
+        self._goal_key: tuple | None = None  # (goal as given, x_g) of the last step
         lay, nh = self.layout, spec.num_h
         blocks = [(lay.rows[key].start, w) for key, w in lay.dual_blocks]
         blocks += [(lay.rows["cbf"].start, nh), (lay.rows["sl"].start, nh)]  # their first N nh rows
@@ -210,8 +221,11 @@ class RTIPlanner(Planner):
         s, mdl, lay = self.spec, self.spec.model, self.layout
         xk = mdl.check_state(x)
         hs = as_list(h, s.num_h)
-        xg = s.goal_state(goal)
-        times = s.times(float(t))
+        xg = self._goal_state(goal)
+        t = float(t)
+        if not math.isfinite(t):
+            raise InputError(f"time t must be finite seconds, got {t!r}")
+        times = t + self._dt_steps  # t + i dt, (N+1,) [s]
         xbar, ubar = self._initial_guess(float(t), xk, xg)
         lay.set_cost(xg, xk, self._u_prev)
         iters = 0
@@ -254,6 +268,16 @@ class RTIPlanner(Planner):
             solve_time_s=time.perf_counter() - t0, iterations=iters, inputs=us, qp_solves=qps,
         )
 
+    def _goal_state(self, goal: ArrayLike) -> Array:
+        """``spec.goal_state`` (validated), reused while the goal stays the same."""
+        g = np.asarray(goal, dtype=np.float64)
+        key = self._goal_key
+        if key is not None and g.shape == key[0].shape and (g == key[0]).all():
+            return key[1]
+        xg = self.spec.goal_state(g)
+        self._goal_key = (g.copy(), xg)
+        return xg
+
     def _moved(self, xs: Array, xbar: Array) -> float:
         """Largest change of a planned position between linearisation point and QP plan [m]."""
         pos = self._pos
@@ -272,9 +296,8 @@ class RTIPlanner(Planner):
         """Write the QP linearised at (xbar, ubar); returns h (N+1, nh) along xbar."""
         pbar = xbar[:, self._pos]
         hv, G = self._query_all(hs, pbar, times)
-        gp = np.einsum("ijc,ic->ij", G, pbar) if G.shape[1] > 1 else (G[:, 0, :] * pbar).sum(axis=1)[:, None]
         lay = self.layout
-        lay.linearise(xbar, ubar, xk, G, hv, gp)
+        lay.linearise(xbar, ubar, xk, G, hv, pbar)
         if self._z is None:
             self._z = lay.primal(xbar, ubar)
         else:
@@ -313,10 +336,15 @@ class RTIPlanner(Planner):
     def _merit(self, xs: Array, us: Array, hs: list, times: Array, xg: Array, mu: float,
                hv: Array | None = None) -> float:
         """L1 merit: cost + mu (||dynamics defect||_1 + DCBF violation); mu above the QP duals.
-        ``hv`` (N+1, nh): h along xs when already known."""
+        ``hv`` (N+1, nh): h along xs when already known. The cost is ``stage_costs`` summed
+        plus the terminal term, written out here (one call per line-search trial)."""
         s, mdl = self.spec, self.spec.model
-        cost = float(stage_costs(s, xs, us, xg[self._pos], self._u_prev).sum())
-        cost += float((xs[-1] - xg) ** 2 @ self._w_terminal)
+        e = xs - xg
+        cost = float((e * e * self._w_rows).sum()) + s.r * float((us * us).sum())
+        if s.r_rate > 0:
+            d0 = us[0] - self._u_prev
+            du = us[1:] - us[:-1]
+            cost += s.r_rate * (float(d0 @ d0) + float((du * du).sum()))
         defect = float(np.abs(xs[1:] - mdl.step(xs[:-1], us)).sum())
         if hv is None:
             hv, _ = self._query_all(hs, xs[:, self._pos], times, gradient=False)
@@ -386,10 +414,13 @@ class RTIPlanner(Planner):
         whole = int(math.floor(tau))
         frac = tau - whole
         extra = int(math.ceil(tau)) + 1
-        rows = [xs]
-        for _ in range(extra):  # past the plan's end: the last input held
-            rows.append(mdl.step(rows[-1][-1:], us[-1:]))
-        ext = np.vstack(rows)
+        if self._AB is not None:  # past the plan's end: the last input held
+            ext = extend_linear(xs, us[-1], self._AB[0], self._AB[1], extra)
+        else:
+            rows = [xs]
+            for _ in range(extra):
+                rows.append(mdl.step(rows[-1][-1:], us[-1:]))
+            ext = np.vstack(rows)
         xn = interp_rows(ext, whole, frac, N + 1)
         un = interp_rows(us, whole, frac, N)
         if self._z is not None and self._y is not None:

@@ -1,25 +1,31 @@
 """The two QP layouts of the SQP-RTI planner (:mod:`go2_safety.planning.mpc_osqp`).
 
 Both pose the same FTOCP+DCBF QP (:mod:`go2_safety.planning.problem`) linearised at a plan
-(xbar, ubar); their optima are the same plan. The sparsity pattern of each is fixed at
-construction: a step writes numbers into the value buffer ``abuf`` (natural order;
-``abuf[perm]`` is the CSC data array), ``q``, ``l`` and ``u`` in place.
+(xbar, ubar); their optima are the same plan (``tests/test_planning_layout.py``: 1e-7 at
+eps 1e-10). The sparsity pattern of each is fixed at construction: a step writes numbers
+into the value buffer ``abuf`` (natural order; ``abuf[perm]`` is the CSC data array), ``q``,
+``l`` and ``u`` in place, and OSQP is updated in place.
 
-``FullLayout`` (any model): variables (xi_0..xi_N, nu_0..nu_{N-1}, s); rows x0 (n,
-xi_0 = x_k), dyn (N n, xi_{i+1} = A_i xi_i + B_i nu_i + c_i), cbf (n_slack), box (N m),
-sl (n_slack, s >= 0).
+``FullLayout`` (any model): variables (xi_0..xi_N, nu_0..nu_{N-1}, s) in absolute
+coordinates; rows x0 (n, xi_0 = x_k), dyn (N n, xi_{i+1} = A_i xi_i + B_i nu_i + c_i), cbf
+(n_slack), box (N m), sl (n_slack, s >= 0).
 
 ``PositionLayout`` (linear models with a square invertible B, e.g. the Go2's single
-integrator): the inputs and xi_0 are eliminated, nu_i = B^-1 (xi_{i+1} - A xi_i), so the
-variables are (xi_1..xi_N, s) and there are no equality rows; the input box becomes the
-rows D B^-1 (xi_{i+1} - A xi_i) in D [u_lower, u_upper], D a positive diagonal row scale
-(1 / the largest entry of each row of B^-1: for the single integrator the rows read
-xi_{i+1} - xi_i in dt [u_lower, u_upper], in metres like the other rows). The cost is
-the same function of the plan up to a constant (the xi_0 term). Measured on the captured
-in-loop QPs of the dodgeball experiment (N = 20, eps 1e-4, rho 0.02, 209 QPs): OSQP needs
-p99 157 / max 195 ADMM iterations here against 622 / 1000 (max_iter) in the full layout,
-whose 42 equality rows (OSQP's rho x 1e3 there) and 102 variables slow ADMM where DCBF rows
-are active; see ``bench mpc`` for the in-loop figures.
+integrator): the inputs and xi_0 are eliminated, nu_i = B^-1 (xi_{i+1} - A xi_i), and the
+variables are the deviations d_i = xi_i - xbar_i (i = 1..N) and s, so there are no
+equality rows and every row reads in the units of a change of the plan: DCBF rows
+g_{i+1} d_{i+1} - alpha g_i d_i + s_i >= alpha h_i - h_{i+1} (d_0 = 0), box rows
+D B^-1 (d_{i+1} - A d_i) in D [u_lower, u_upper] - D B^-1 (xbar_{i+1} - A xbar_i), D a
+positive row scale (1 / the largest entry of each row of B^-1: for the single integrator
+the rows read in metres, like the others). The cost is the same function of the plan up to
+a constant. Why, measured on the 209 QPs of one captured in-loop dodgeball trial (N = 20,
+eps 1e-4, rho 0.02, every QP warm started as in the loop): OSQP needs p50 / p99 / max
+25 / 622 / 1000 (max_iter) ADMM iterations in the full layout, whose 42 equality rows (rho
+x 1e3 there) and 102 variables slow ADMM where DCBF rows are active, against 25 / 253 / 435
+here; and OSQP's relative tolerance (eps_rel x the largest row value) is taken against row
+values of the size of h's change instead of g . p (metres times the gradient), so the
+returned DCBF rows are violated by at most 3.6e-5 m of h there against 6.5e-4 m in the full
+layout (absolute coordinates, as the planner solved before).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from go2_safety.planning.problem import Array, MPCSpec
+from go2_safety.planning.rti_kernels import position_rows
 
 INF = 1e30  # OSQP's infinity
 
@@ -88,17 +95,6 @@ class _Layout:
     def merit_duals(self, y: Array) -> Array:
         """The duals an L1 merit must exceed (those of the constraints it penalises)."""
         raise NotImplementedError
-
-    def _cbf_rows(self, G: Array, hv: Array, gp: Array) -> Array:
-        """lcbf for the DCBF (and terminal) rows; G (N+1, nh, d), hv, gp (N+1, nh). Returns the
-        first N nh entries (a view) for the layout to adjust."""
-        N, nh, a = self.N, self.nh, self.alpha
-        lc = self.lcbf
-        lc[: N * nh] = (gp[1:] - hv[1:] + a * (hv[:-1] - gp[:-1])).reshape(-1)
-        if self.terminal:
-            self.abuf[self.sl["g_term"]] = G[N].reshape(-1)
-            lc[N * nh :] = self.spec.terminal_margin - hv[N] + gp[N]
-        return lc
 
 
 class FullLayout(_Layout):
@@ -172,13 +168,19 @@ class FullLayout(_Layout):
         self.q[: self.nx] = self._wq * xg[self._goal_idx]
         self.q[self.nx : self.nx + self.m] = -2.0 * self.spec.r_rate * u_prev
 
-    def linearise(self, xbar: Array, ubar: Array, xk: Array, G: Array, hv: Array, gp: Array) -> None:
-        """Write the rows linearised at (xbar, ubar) (N+1, n), (N, m); x_k (n,)."""
-        mdl, N, n = self.spec.model, self.N, self.n
+    def linearise(self, xbar: Array, ubar: Array, xk: Array, G: Array, hv: Array, pbar: Array) -> None:
+        """Write the rows linearised at (xbar, ubar) (N+1, n), (N, m); x_k (n,); h (N+1, nh) and
+        dh/dp G (N+1, nh, d) at the positions pbar (N+1, d) of xbar."""
+        mdl, N, n, nh, a = self.spec.model, self.N, self.n, self.nh, self.alpha
         buf = self.abuf
         buf[self.sl["g_next"]] = G[1:].reshape(-1)
-        buf[self.sl["g_prev"]] = (-self.alpha * G[:-1]).reshape(-1)
-        self._cbf_rows(G, hv, gp)
+        buf[self.sl["g_prev"]] = (-a * G[:-1]).reshape(-1)
+        gp = np.einsum("ijc,ic->ij", G, pbar)
+        lc = self.lcbf
+        lc[: N * nh] = (gp[1:] - hv[1:] + a * (hv[:-1] - gp[:-1])).reshape(-1)
+        if self.terminal:
+            buf[self.sl["g_term"]] = G[N].reshape(-1)
+            lc[N * nh :] = self.spec.terminal_margin - hv[N] + gp[N]
         self.l[:n] = self.u[:n] = xk
         if not mdl.linear:
             A, B = mdl.jacobians(xbar[:-1], ubar)
@@ -224,7 +226,10 @@ class PositionLayout(_Layout):
         self._BinvT, self._AmT = Binv.T.copy(), Am.T.copy()
         Dr = 1.0 / np.abs(Binv).max(axis=1)
         C, CA = Dr[:, None] * Binv, Dr[:, None] * (Binv @ Am)
-        self._CA = CA
+        self._C, self._CA = C, CA
+        b = float(np.asarray(mdl.B)[0, 0])
+        si = np.array_equal(Am, np.eye(n)) and np.array_equal(np.asarray(mdl.B), b * np.eye(n))
+        self._scalar_si = 1.0 / b if si else None
         self.nz = N * n + ns
         isl = N * n
         r_cbf = N * m
@@ -256,7 +261,6 @@ class PositionLayout(_Layout):
         self.l[: N * m], self.u[: N * m] = self._box_l, self._box_u
         self.u[r_cbf:] = INF
         self._finish(pat)
-        self._pos_prev = pos  # columns of xi_0's position (a constant: x_k)
 
         # Cost in X = (xi_1..xi_N): U = M X + E0 c0 with c0 = -B^-1 A x_k; r_rate terms on
         # D U - E0 u_prev (D: first differences, row 0 = U_0).
@@ -273,6 +277,7 @@ class PositionLayout(_Layout):
         R = s.r * np.eye(Nm) + s.r_rate * Dm.T @ Dm
         PX = 2.0 * (np.diag(w) + M.T @ R @ M)
         PX[np.abs(PX) < 1e-14 * np.abs(PX).max()] = 0.0
+        self._PX = PX  # (N n, N n), symmetric: the gradient of the cost at the linearisation point
         Pfull = sp.block_diag([sp.csc_matrix(PX), sp.diags(np.full(ns, 2.0 * s.slack_quadratic))], format="csc")
         self.P = sp.triu(Pfull, format="csc")
         # q_X = -2 W tile(x_g) + 2 M' R E0 c0 - 2 r_rate M' D' E0 u_prev = K [x_g; x_k; u_prev]
@@ -288,36 +293,39 @@ class PositionLayout(_Layout):
         n = self.n
         v = self._cost_in
         v[:n], v[n : 2 * n], v[2 * n :] = xg, xk, u_prev
-        self.q[: self.N * n] = self._K @ v
+        self._qX = self._K @ v  # q of the plan's states in absolute coordinates
 
-    def linearise(self, xbar: Array, ubar: Array, xk: Array, G: Array, hv: Array, gp: Array) -> None:
-        N, nh, m = self.N, self.nh, self.m
-        buf = self.abuf
-        buf[self.sl["g_next"]] = G[1:].reshape(-1)
-        if N > 1:
-            buf[self.sl["g_prev"]] = (-self.alpha * G[1:-1]).reshape(-1)
-        lc = self._cbf_rows(G, hv, gp)
-        lc[:nh] += self.alpha * gp[0]  # xi_0 = x_k is a constant: its term moves to the bound
-        shift = self._CA @ xk
-        self.l[:m] = self._box_l[:m] + shift
-        self.u[:m] = self._box_u[:m] + shift
+    def linearise(self, xbar: Array, ubar: Array, xk: Array, G: Array, hv: Array, pbar: Array) -> None:
+        """The QP in the deviation from xbar (N+1, n) (xbar[0] = x_k): DCBF rows from h (N+1, nh)
+        and dh/dp G (N+1, nh, d) along it, the box rows' bounds, q = P xbar + q_abs. One
+        compiled pass for the rows (``rti_kernels.position_rows``)."""
+        sl = self.sl
+        position_rows(
+            G, hv, self.alpha, self.abuf, sl["g_next"].start, sl["g_prev"].start if "g_prev" in sl else -1,
+            sl["g_term"].start if self.terminal else -1, self.spec.terminal_margin if self.terminal else 0.0,
+            self.l, self.u, self.rows["cbf"].start, self._C, self._CA, xbar, self._box_l, self._box_u,
+        )
+        x1 = xbar[1:].reshape(-1)
+        self._xbar1 = x1
+        self.q[: self.N * self.n] = self._PX @ x1 + self._qX
 
     def primal(self, xbar: Array, ubar: Array) -> Array:
-        return np.concatenate([xbar[1:].reshape(-1), np.zeros(self.ns)])
+        return np.zeros(self.nz)
 
     def write_primal(self, z: Array, xbar: Array, ubar: Array) -> None:
-        z[: self.N * self.n] = xbar[1:].reshape(-1)
+        z[: self.N * self.n] = 0.0  # the warm start is the linearisation point
 
     def fix_initial(self, z: Array, xk: Array) -> None:
-        pass
+        z[: self.N * self.n] = 0.0
 
     def unpack(self, z: Array, xk: Array) -> tuple[Array, Array]:
         N, n = self.N, self.n
         xs = np.empty((N + 1, n))
         xs[0] = xk
-        xs[1:] = z[: N * n].reshape(N, n)
-        us = (xs[1:] - xs[:-1] @ self._AmT) @ self._BinvT
-        return xs, us
+        xs[1:] = (self._xbar1 + z[: N * n]).reshape(N, n)
+        if self._scalar_si is not None:  # A = I, B = b I: nu_i = (xi_{i+1} - xi_i) / b
+            return xs, (xs[1:] - xs[:-1]) * self._scalar_si
+        return xs, (xs[1:] - xs[:-1] @ self._AmT) @ self._BinvT
 
     def merit_duals(self, y: Array) -> Array:
         return y[self.rows["box"].stop :]

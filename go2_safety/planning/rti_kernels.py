@@ -54,3 +54,55 @@ def shift_blocks(v: np.ndarray, starts: np.ndarray, widths: np.ndarray, rows: in
     """Shift, in place, the blocks of ``v`` (1-D, float64) that start at ``starts`` (B,) and hold
     ``rows`` rows of ``widths`` (B,) entries each (row-major)."""
     _jit(_shift_blocks)(v, starts, widths, int(rows), int(whole), float(frac))
+
+
+def _extend_linear(xs, u_last, A, B, extra, out):
+    k, n = xs.shape
+    out[:k] = xs
+    for r in range(k, k + extra):
+        for a in range(n):
+            acc = 0.0
+            for b in range(n):
+                acc += A[a, b] * out[r - 1, b]
+            for b in range(u_last.shape[0]):
+                acc += B[a, b] * u_last[b]
+            out[r, a] = acc
+
+
+def extend_linear(xs: np.ndarray, u_last: np.ndarray, A: np.ndarray, B: np.ndarray, extra: int) -> np.ndarray:
+    """xs (K, n) followed by ``extra`` rows x+ = A x + B u_last: shape (K + extra, n)."""
+    out = np.empty((xs.shape[0] + extra, xs.shape[1]))
+    _jit(_extend_linear)(xs, u_last, A, B, int(extra), out)
+    return out
+
+
+def _position_rows(G, hv, alpha, abuf, off_next, off_prev, off_term, margin, l, u, r_cbf, C, CA, xbar, box_l, box_u):
+    n1, nh, d = G.shape
+    N = n1 - 1
+    for i in range(N):  # DCBF row i in the deviation d from xbar: g_{i+1} d_{i+1} - alpha g_i d_i >= alpha h_i - h_{i+1}
+        for j in range(nh):
+            l[r_cbf + i * nh + j] = alpha * hv[i, j] - hv[i + 1, j]
+            for c in range(d):
+                abuf[off_next + (i * nh + j) * d + c] = G[i + 1, j, c]
+                if i >= 1:
+                    abuf[off_prev + ((i - 1) * nh + j) * d + c] = -alpha * G[i, j, c]
+    if off_term >= 0:
+        for j in range(nh):
+            l[r_cbf + N * nh + j] = margin - hv[N, j]
+            for c in range(d):
+                abuf[off_term + j * d + c] = G[N, j, c]
+    m, n = C.shape
+    for i in range(N):  # box rows: C (xi_{i+1} - A xi_i) of the linearisation point leaves the bounds
+        for b in range(m):
+            v = 0.0
+            for a in range(n):
+                v += C[b, a] * xbar[i + 1, a] - CA[b, a] * xbar[i, a]
+            l[i * m + b] = box_l[i * m + b] - v
+            u[i * m + b] = box_u[i * m + b] - v
+
+
+def position_rows(G, hv, alpha, abuf, off_next, off_prev, off_term, margin, l, u, r_cbf, C, CA, xbar, box_l,
+                  box_u) -> None:
+    """The linearised rows of ``qp_layout.PositionLayout`` written in place (see its ``linearise``)."""
+    _jit(_position_rows)(G, hv, float(alpha), abuf, int(off_next), int(off_prev), int(off_term), float(margin), l,
+                         u, int(r_cbf), C, CA, xbar, box_l, box_u)
