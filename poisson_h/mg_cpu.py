@@ -11,9 +11,11 @@ sizes round up; missing children count as Dirichlet), red-black Gauss-Seidel smo
 (red-black before, black-red after: a symmetric preconditioner), 2 x 2 sum restriction,
 bilinear prolongation, the stencil rediscretised on each level, and a coarse cell is
 Dirichlet if any child is (thin boundary rings survive coarsening). The V-cycle runs in
-float32 by default (``dtype``); the CG vectors, dot products and the residual test are
-float64, so the answer meets the tolerance of the float64 problem (the bench compares
-it with the direct solve).
+float32 by default (``dtype``), and so are the CG vectors for tolerances down to
+``FLOAT32_TOL`` (the dot products accumulate in float64; below that tolerance the CG vectors
+are float64, so the answer meets the tolerance of the float64 problem; the bench compares
+it with the direct solve). float32 CG vectors: builder step CPU -4 %, same iterations and
+residuals to 3 digits.
 
 Measured on the bench scene (11 slices of 120 x 120, shared 2-core machine): plain V-cycles
 reduce the error by about 0.4 per cycle (the coarse grids cannot correct next to the
@@ -40,6 +42,11 @@ from poisson_h.mg_kernels import checkerboard, level_shapes, pcg_batch
 from poisson_h.solve_info import SolveInfo
 
 
+#: tightest relative tolerance for which the CG vectors may be float32 (their rounding, ~6e-8
+#: of max |x|, keeps the true residual within a few 1e-6 of the recurrence's)
+FLOAT32_TOL = 1e-5
+
+
 class CpuMultigridPCG:
     """Batched multigrid-preconditioned CG on the CPU (see the module docstring).
 
@@ -50,7 +57,9 @@ class CpuMultigridPCG:
         threads: numba threads, slices run in parallel (None = numba's default, the number of
             cores). Default 1: on a loaded 2-core machine a parallel region waits for its
             slowest thread (see bench ``fast_warm_2_threads_median_ms``).
-        dtype: float type of the V-cycle (np.float32 or np.float64); CG runs in float64.
+        dtype: float type of the V-cycle (np.float32 or np.float64), and of the CG vectors for
+            tolerances down to ``FLOAT32_TOL`` (float64 below it, where float32 rounding would
+            stall the residual).
     """
 
     def __init__(self, pre: int = 2, post: int = 2, coarse_sweeps: int = 10, coarsest: int = 4,
@@ -60,10 +69,14 @@ class CpuMultigridPCG:
         self.pre, self.post, self.coarse_sweeps, self.coarsest = pre, post, coarse_sweeps, coarsest
         self.threads = threads
         self.dtype = np.dtype(dtype)
-        self._ws: dict[str, np.ndarray] = {}
-        self._ws_key: tuple[int, int, int, int] | None = None  # (batch, rows, cols, workers)
+        self._ws: dict[np.dtype, dict[str, np.ndarray]] = {}  # per CG dtype
+        self._ws_key: dict[np.dtype, tuple[int, int, int, int]] = {}  # (batch, rows, cols, workers)
 
-    def _workspace(self, nb: int, rows: int, cols: int, workers: int) -> dict[str, np.ndarray]:
+    def cg_dtype(self, tol: float) -> np.dtype:
+        """Float type of the CG vectors for a tolerance: the V-cycle's down to ``FLOAT32_TOL``, float64 below."""
+        return self.dtype if tol >= FLOAT32_TOL else np.dtype(np.float64)
+
+    def _workspace(self, nb: int, rows: int, cols: int, workers: int, cg: np.dtype) -> dict[str, np.ndarray]:
         """Arrays kept between calls: the solutions ``x`` for batches of up to the largest ``nb``
         seen, and one slot of scratch (b, masks, multigrid levels, CG vectors) per worker.
 
@@ -74,22 +87,26 @@ class CpuMultigridPCG:
         between its steps: its step took 2.5x the CPU time after such a sweep); one slot is
         about 1 MB. Halo entries are zero from allocation and never written; everything else
         is overwritten by each solve before it is read. Not thread-safe (one solver per thread).
+        When the CG vectors have the V-cycle's dtype, the residual ``r`` is level 0 of ``R``
+        (the V-cycle's right-hand side) rather than a copy of it.
         """
         key = (rows, cols, workers)
-        if self._ws_key is None or self._ws_key[1:] != key or self._ws_key[0] < nb:
+        old = self._ws_key.get(cg)
+        if old is None or old[1:] != key or old[0] < nb:
             off, hs, ws = level_shapes(rows, cols, self.coarsest)
             total = int(off[-1] + (hs[-1] + 2) * (ws[-1] + 2))
             n0 = (rows + 2) * (cols + 2)
             dt = self.dtype
             nw = workers
-            self._ws = dict(
+            ws_ = dict(
                 off=off, hs=hs, ws=ws, red=checkerboard(off, hs, ws, dt), c=np.array([0.25, 4.0, 0.75], dt),
-                x=np.zeros((nb, n0)), b=np.zeros((nw, n0)),
-                r=np.zeros((nw, n0)), p=np.zeros((nw, n0)), ap=np.zeros((nw, n0)), t=np.zeros((nw, n0), dt),
+                x=np.zeros((nb, n0), cg), b=np.zeros((nw, n0), cg), p=np.zeros((nw, n0), cg), ap=np.zeros((nw, n0), cg),
+                t=np.zeros((nw, n0), dt), s=np.zeros((nw, 2), cg),
                 **{k: np.zeros((nw, total), dt) for k in ("U", "WR", "WB", "E", "F", "R")},
             )
-            self._ws_key = (nb,) + key
-        return {k: v[:nb] if k == "x" else v for k, v in self._ws.items()}
+            ws_["r"] = ws_["R"][:, :n0] if cg == dt else np.zeros((nw, n0), cg)
+            self._ws[cg], self._ws_key[cg] = ws_, (nb,) + key
+        return {k: v[:nb] if k == "x" else v for k, v in self._ws[cg].items()}
 
     def solve(
         self,
@@ -131,7 +148,8 @@ class CpuMultigridPCG:
                                  f"and share {share}; got {f.shape}")
         if self.threads is not None:
             numba.set_num_threads(self.threads)
-        ws_ = self._workspace(nb, rows, cols, numba.get_num_threads())
+        cg = self.cg_dtype(tol)
+        ws_ = self._workspace(nb, rows, cols, numba.get_num_threads(), cg)
         none = np.zeros((1, rows, cols))
         x0a = none if x0 is None else np.ascontiguousarray(x0, np.float64)
         va = none if values is None else np.ascontiguousarray(values, np.float64)
@@ -145,6 +163,7 @@ class CpuMultigridPCG:
             resolution**2, ws_["x"], ws_["b"], ws_["U"], ws_["WR"], ws_["WB"], ws_["red"], ws_["E"], ws_["F"], ws_["R"],
             ws_["r"], ws_["p"], ws_["ap"], ws_["off"], ws_["hs"], ws_["ws"], self.pre, self.post,
             self.coarse_sweeps, tol, max_cycles, ws_["t"], ws_["c"], iters, rmax, scale, share, f.shape[0] == nb,
+            cg == self.dtype, ws_["s"],
         )
         rel = rmax / scale
         worst = float(rel.max())
@@ -155,4 +174,4 @@ class CpuMultigridPCG:
                 f"multigrid-CG did not converge: relative residual {worst:.2e} > tol {tol:.1e} after "
                 f"{info.cycles} iterations (raise poisson.max_cycles or use solver: direct)"
             )
-        return ws_["x"].reshape(nb, rows + 2, cols + 2)[:, 1:-1, 1:-1].copy(), info
+        return ws_["x"].reshape(nb, rows + 2, cols + 2)[:, 1:-1, 1:-1].astype(np.float64), info

@@ -160,10 +160,13 @@ def _setup_masks(U, WR, WB, red, off, hs, ws):  # pragma: no cover - compiled
 
 @njit(**_OPTS)
 def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, coarse_sweeps, tol_abs, max_iter, t, c,
-             setup=True):  # pragma: no cover
+             setup, alias, s):  # pragma: no cover
     """PCG on one slice; x (haloed level-0 layout) holds x0 and the Dirichlet values. Returns (iters, max|r|).
 
     ``setup=False``: the coarse and colour masks are already built (another right-hand side on the same cells).
+    ``alias``: ``r`` is level 0 of ``R`` (same dtype, same memory), so the residual is not copied there.
+    ``s``: a 2-element scratch array of the CG dtype (x, b, r, p, ap): the step lengths are cast through it
+    so that a float32 CG runs its loops in float32.
     """
     if setup:
         _setup_masks(U, WR, WB, red, off, hs, ws)
@@ -174,15 +177,23 @@ def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, co
     xu, xd, xl, xr = x[: n], x[2 * W : 2 * W + n], x[lo - 1 : lo - 1 + n], x[lo + 1 : lo + 1 + n]
     pu, pd, pl, pr = p[: n], p[2 * W : 2 * W + n], p[lo - 1 : lo - 1 + n], p[lo + 1 : lo + 1 + n]
     bc, rc, apc, Rc, Ec = b[lo : lo + n], r[lo : lo + n], ap[lo : lo + n], R[lo : lo + n], E[lo : lo + n]
-    R[: (hs[0] + 2) * W] = 0.0
+    if not alias:
+        R[: (hs[0] + 2) * W] = 0.0
+    else:
+        R[:W] = 0.0
+        R[(hs[0] + 1) * W : (hs[0] + 2) * W] = 0.0
+    s[0] = 4.0
+    four = s[0]
     rmax = 0.0
     # (loops are split so that each touches few arrays: LLVM vectorises a loop only when its
     # runtime alias checks stay under a limit, about 8 pairs of written / read arrays)
     for m in range(n):
-        rc[m] = u[m] * (bc[m] - 4.0 * xc[m] + xu[m] + xd[m] + xl[m] + xr[m])
+        rc[m] = u[m] * (bc[m] - four * xc[m] + xu[m] + xd[m] + xl[m] + xr[m])
     for m in range(n):
-        Rc[m] = rc[m]
         rmax = max(rmax, abs(rc[m]))
+    if not alias:
+        for m in range(n):
+            Rc[m] = rc[m]
     p[:] = 0.0
     it = 0
     rz = 0.0
@@ -191,24 +202,27 @@ def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, co
         rz_new = 0.0
         for m in range(n):
             rz_new += rc[m] * Ec[m]
-        beta = rz_new / rz if rz > 0.0 else 0.0
+        s[0] = rz_new / rz if rz > 0.0 else 0.0
+        beta = s[0]
         rz = rz_new
         for m in range(n):
             pc[m] = Ec[m] + beta * pc[m]
         pap = 0.0
         for m in range(n):
-            v = u[m] * (4.0 * pc[m] - pu[m] - pd[m] - pl[m] - pr[m])
+            v = u[m] * (four * pc[m] - pu[m] - pd[m] - pl[m] - pr[m])
             apc[m] = v
             pap += v * pc[m]
-        alpha = rz / pap if pap > 0.0 else 0.0
+        s[1] = rz / pap if pap > 0.0 else 0.0
+        alpha = s[1]
         rmax = 0.0
         for m in range(n):
             xc[m] += alpha * pc[m]
-        for m in range(n):
             v = rc[m] - alpha * apc[m]
             rc[m] = v
-            Rc[m] = v
             rmax = max(rmax, abs(v))
+        if not alias:
+            for m in range(n):
+                Rc[m] = rc[m]
         it += 1
     return it, rmax
 
@@ -242,7 +256,7 @@ def _load(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U):  # pragma: no co
 
 @njit(parallel=True, **_OPTS)
 def pcg_batch(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws,
-              pre, post, coarse_sweeps, tol, max_iter, t, c, iters, rmax, scale, share=1, has_f=True):  # pragma: no cover - compiled
+              pre, post, coarse_sweeps, tol, max_iter, t, c, iters, rmax, scale, share, has_f, alias, s):  # pragma: no cover - compiled
     """Solve every problem k (first axis of ``x``, iters, rmax, scale) with its own PCG.
 
     ``x0`` / ``vals`` / ``f`` are read only when ``has_x0`` / ``has_vals`` / ``has_f`` (else f = 0).
@@ -259,12 +273,12 @@ def pcg_batch(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U, WR, WB, red, 
     nw = min(b.shape[0], ngroups)
     for g in prange(nw):
         for grp in range(g, ngroups, nw):
-            for s in range(share):
-                k = grp * share + s
+            for q in range(share):
+                k = grp * share + q
                 sc = max(_load(f[k * kf], dmask[grp], x0[k * kx], vals[k * kv], has_x0, has_vals, res2, x[k], b[g], U[g]),
                          1e-300)
                 it, rm = _pcg_one(x[k], b[g], U[g], WR[g], WB[g], red, E[g], F[g], R[g], r[g], p[g], ap[g], off, hs, ws,
-                                  pre, post, coarse_sweeps, tol * sc, max_iter, t[g], c, s == 0)
+                                  pre, post, coarse_sweeps, tol * sc, max_iter, t[g], c, q == 0, alias, s[g])
                 iters[k] = it
                 rmax[k] = rm
                 scale[k] = sc
