@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from go2_safety.config.arena import FootprintConfig
@@ -64,6 +65,33 @@ def _or_shifted(out: NDArray[np.bool_], src: NDArray[np.bool_], row0: int, col0:
             a1, b1 = min(r0 + h, rows), min(c0 + w, cols)
             if a0 < a1 and b0 < b1:
                 out[a0:a1, b0:b1] |= src[a0 - r0 : a1 - r0, b0 - c0 : b1 - c0]
+
+
+@njit(cache=True, nogil=True)
+def _paint_shifted(out, box, row0, col0, dr, dc):  # pragma: no cover - compiled
+    """out[k] |= box placed at (row0, col0) shifted by (dr[k], dc[k]) cells, the union over the
+    integer shifts of :func:`_cell_shifts`, clipped to the grid (uint8 views); one call for all slices."""
+    nb, rows, cols = out.shape
+    h, w = box.shape
+    for k in range(nb):
+        r_lo = int(np.floor(dr[k]))
+        r_hi = r_lo if abs(dr[k] - np.round(dr[k])) < 1e-9 else r_lo + 1
+        if r_hi == r_lo:
+            r_lo = r_hi = int(np.round(dr[k]))
+        c_lo = int(np.floor(dc[k]))
+        c_hi = c_lo if abs(dc[k] - np.round(dc[k])) < 1e-9 else c_lo + 1
+        if c_hi == c_lo:
+            c_lo = c_hi = int(np.round(dc[k]))
+        o = out[k]
+        for sr in range(r_lo, r_hi + 1):
+            for sc in range(c_lo, c_hi + 1):
+                r0, c0 = row0 + sr, col0 + sc
+                a0, b0 = max(r0, 0), max(c0, 0)
+                a1, b1 = min(r0 + h, rows), min(c0 + w, cols)
+                for i in range(a0, a1):
+                    orow, brow = o[i], box[i - r0]
+                    for j in range(b0, b1):
+                        orow[j] |= brow[j - c0]
 
 
 def _occupied_box(layer: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], int, int]:
@@ -159,12 +187,16 @@ class SafetyFieldBuilder:
             raise InputError("velocities hold NaN or inf: the obstacle velocity estimate failed (stop and re-estimate)")
         kernel = self._kernel(yaw)
         n = self.poisson.slices
-        out = np.repeat(self._buffer_static(static, kernel)[None], n, axis=0)
+        out = np.empty((n,) + shape, bool)
+        out[:] = self._buffer_static(static, kernel)
         cells = self.poisson.slice_dt / self.geometry.resolution  # [cells per (m/s)] per slice
+        k = np.arange(n) * cells
+        out8 = out.view(np.uint8)
         for layer, v in zip(layers, vel):
             box, r0, c0 = _occupied_box(layer if kernel is None else dilate(layer, kernel))
-            for k in range(n):
-                _or_shifted(out[k], box, r0, c0, -v[1] * k * cells, v[0] * k * cells)  # rows run along -y
+            if box.size:
+                # rows run along -y; the same shifts as _or_shifted, one compiled call for all slices
+                _paint_shifted(out8, np.ascontiguousarray(box).view(np.uint8), r0, c0, -v[1] * k, v[0] * k)
         return out
 
     def step(
@@ -207,29 +239,38 @@ class SafetyFieldBuilder:
         prev, prev_slices = self._previous, self._previous_slices
         warm = prev is not None and prev_slices is not None and prev.shape == slices.shape
         if warm:
-            changed = np.array([not np.array_equal(a, b) for a, b in zip(slices, prev_slices)])
+            changed = (slices != prev_slices).reshape(len(slices), -1).any(axis=1)
         else:
             changed = np.ones(len(slices), bool)
-        h = prev.copy() if warm else np.zeros(slices.shape)
+        h = prev if warm else np.zeros(slices.shape)  # replaced, or copied before a partial update
         # worst residual over the slices returned: the kept slices' (from earlier steps) and the new ones
         residual = self._previous_residual if warm and not changed.all() else 0.0
         cycles, solve_s, converged = 0, 0.0, True
         setup = time.perf_counter() - start
         if changed.any():
             prev_v = self._previous_guidance
-            warm_v = prev_v[changed] if warm and prev_v is not None and prev_v.shape[0] == len(slices) else None
-            f, dirichlet = self.solver.problem(slices[changed], warm_v)
+            every = bool(changed.all())  # the usual case with moving obstacles: no fancy-index copies
+            warm_v = None
+            if warm and prev_v is not None and prev_v.shape[0] == len(slices):
+                warm_v = prev_v if every else prev_v[changed]
+            f, dirichlet = self.solver.problem(slices if every else slices[changed], warm_v)
             v = self.solver.last_guidance
             if v is not None:
-                if warm_v is not None:
+                if warm_v is not None and every:
+                    self._previous_guidance = v
+                elif warm_v is not None:
                     prev_v[changed] = v
                 else:
                     full = np.zeros((len(slices),) + v.shape[1:])
                     full[changed] = v
                     self._previous_guidance = full
             setup = time.perf_counter() - start
-            h_new, info = self.solver.solve(f, dirichlet, prev[changed] if warm else None)
-            h[changed] = h_new
+            h_new, info = self.solver.solve(f, dirichlet, (prev if every else prev[changed]) if warm else None)
+            if every:
+                h = h_new
+            else:  # a copy: the previous step's field still holds prev
+                h = h.copy()
+                h[changed] = h_new
             residual = max(residual, info.residual)
             cycles, solve_s, converged = info.cycles, info.seconds, info.converged
         self._previous, self._previous_slices, self._previous_residual = h, slices.copy(), residual

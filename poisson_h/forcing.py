@@ -120,6 +120,52 @@ def check_grid_for_poisson(occupancy: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return dmask
 
 
+@njit(cache=True, nogil=True)
+def _dirichlet_batch(occ, out, counts, t):  # pragma: no cover - compiled
+    """out[k] = dirichlet_mask(occ[k]) (uint8 views of bool arrays); counts[k] = (occupied cells,
+    free non-Dirichlet cells); t: scratch (cols + 2,) uint8. Row-wise loops without branches (they
+    vectorise): a 3-row OR into t, then a 3-column OR of t."""
+    nb, rows, cols = occ.shape
+    t[0] = 0
+    t[cols + 1] = 0
+    tt = t[1 : cols + 1]
+    for k in range(nb):
+        o, d = occ[k], out[k]
+        n_occ, n_unknown = 0, 0
+        for i in range(rows):
+            a, b, c = o[max(i - 1, 0)], o[i], o[min(i + 1, rows - 1)]
+            dr = d[i]
+            for j in range(cols):
+                tt[j] = a[j] | b[j] | c[j]
+            for j in range(cols):
+                dr[j] = (t[j] | t[j + 1] | t[j + 2]) & (1 - b[j])
+            if i == 0 or i == rows - 1:
+                dr[:] = 1
+            dr[0] = 1
+            dr[cols - 1] = 1
+            for j in range(cols):
+                n_occ += b[j]
+                n_unknown += (1 - b[j]) & (1 - dr[j])
+        counts[k, 0] = n_occ
+        counts[k, 1] = n_unknown
+
+
+def check_grids_for_poisson(occupancy: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """:func:`check_grid_for_poisson` of every grid of a stack (B, rows, cols), in one compiled pass.
+
+    Returns the Dirichlet masks (B, rows, cols); raises the first failing grid's GridError.
+    """
+    occ = np.ascontiguousarray(occupancy, bool)
+    nb, rows, cols = occ.shape
+    out = np.empty(occ.shape, bool)
+    counts = np.empty((nb, 2), np.int64)
+    _dirichlet_batch(occ.view(np.uint8), out.view(np.uint8), counts, np.zeros(cols + 2, np.uint8))
+    bad = np.flatnonzero((counts[:, 0] == 0) | (counts[:, 0] == rows * cols) | (counts[:, 1] == 0))
+    if bad.size:
+        check_grid_for_poisson(occ[bad[0]])  # raises the grid's own error
+    return out
+
+
 def average_flux_forcing(occupancy: NDArray[np.bool_], resolution: float, dh0: float = 1.0) -> NDArray[np.float64]:
     """f (rows, cols) [1/m]: -dh0*L/A per free component, +dh0*L/A per obstacle component."""
     return average_flux_forcing_batch(occupancy[None], resolution, dh0)[0]

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from go2_safety.config.poisson import PoissonConfig
 from go2_safety.errors import InputError
 from poisson_h.direct import solve_direct
-from poisson_h.forcing import average_flux_forcing_batch, check_grid_for_poisson
+from poisson_h.forcing import average_flux_forcing_batch, check_grids_for_poisson
 from poisson_h.guidance import guidance_forcing_batch
 from poisson_h.mg_cpu import CpuMultigridPCG
 from poisson_h.solve_info import SolveInfo
@@ -71,7 +71,7 @@ class PoissonSolver:
         the guidance field (e.g. the previous frame's), and :attr:`last_guidance` holds the new one.
         """
         buffered = np.asarray(buffered, bool)
-        ds = np.stack([check_grid_for_poisson(occ) for occ in buffered])
+        ds = check_grids_for_poisson(buffered)
         cfg = self.config
         if cfg.forcing == "guidance":
             if guidance_warm is not None and guidance_warm.shape != (buffered.shape[0], 2) + buffered.shape[1:]:
