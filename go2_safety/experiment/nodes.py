@@ -22,9 +22,20 @@ import threading
 import time
 from collections.abc import Callable
 
+from bridge.clock import MonotonicClock
+from bridge.codec import RobotState, WireError, decode_state
+from bridge.guard_client import GuardClient
+from bridge.transport import open_session, resolve_keys, session_config
 from go2_safety.config import Config
-from go2_safety.errors import InputError
-from go2_safety.experiment.pipeline import CommandMsg, PerceptionStage, PlanningStage
+from go2_safety.errors import ConfigError, InputError
+from go2_safety.experiment.pipeline import PerceptionStage, PlanningStage
+from go2_safety.experiment.stages import CommandMsg, CommandSink, Pose
+from go2_safety.pose.odometry import load_registration
+from go2_safety.pose.runtime import LivePose
+from go2_safety.pose.sources import check_pose_source, open_pose_source
+from go2_safety.recording import open_camera_recording
+from perception.frames import Payload
+from perception.sources import open_source
 from perception.sources.clock import OffsetEstimator
 from perception.wire import PerceptionResult, decode_perception, encode_perception
 
@@ -46,7 +57,8 @@ class PerceptionNode:
         self.pub = session.declare_publisher(self.key)
         self._monotonic = monotonic
 
-    def step(self, stamp: float, image, robot_pose, received: float | None = None) -> PerceptionResult:
+    def step(self, stamp: float, image: Payload, robot_pose: Pose | None,
+             received: float | None = None) -> PerceptionResult:
         p = self.stage.step(stamp, image, robot_pose, received)
         self.pub.put(encode_perception(p, sent=self._monotonic()))
         return p
@@ -58,7 +70,7 @@ class PlannerNode:
     ``monotonic``: this host's clock for the receipt time of each message [s] (default ``time.monotonic``).
     """
 
-    def __init__(self, config: Config, session, link, controller: str | None = None,
+    def __init__(self, config: Config, session, link: CommandSink, controller: str | None = None,
                  prefix: str = DEFAULT_PREFIX, pose=None, monotonic: Callable[[], float] = time.monotonic) -> None:
         self.stage = PlanningStage(config, controller)
         self.link = link
@@ -119,29 +131,19 @@ class _StateWatcher:
     ``pose.source: odometry``, through the registration)."""
 
     def __init__(self, session, key: str) -> None:
-        from bridge.codec import RobotState, WireError, decode_state
-
-        self._decode, self._state_cls, self._err = decode_state, RobotState, WireError
         self.pose: tuple[float, float, float] | None = None
         self._sub = session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample) -> None:
         try:
-            s = self._state_cls.from_msg(self._decode(sample.payload.to_bytes()))
-        except self._err:
+            s = RobotState.from_msg(decode_state(sample.payload.to_bytes()))
+        except WireError:
             return
         self.pose = (s.x, s.y, s.yaw)
 
 
 def run_perception_node(config: Config, prefix: str = DEFAULT_PREFIX, duration_s: float | None = None) -> int:
     """Frames from ``camera.source`` -> ``<prefix>/perception`` until the source ends or ``duration_s``."""
-    from bridge.transport import open_session, resolve_keys, session_config
-    from go2_safety.recording import open_camera_recording
-    from perception.sources import open_source
-
-    from bridge.clock import MonotonicClock
-    from go2_safety.pose.sources import check_pose_source, open_pose_source
-
     name = check_pose_source(config)
     session = open_session(session_config(config.bridge))
     source = open_source(config, open_camera_recording(config.camera))
@@ -151,8 +153,6 @@ def run_perception_node(config: Config, prefix: str = DEFAULT_PREFIX, duration_s
     pose_src = None if name == "odometry" else open_pose_source(config, clock, source=name).start()
     registration = None
     if name == "odometry":
-        from go2_safety.pose.odometry import load_registration
-
         registration = load_registration(config.pose.odometry.registration)
 
     def robot_pose(raw):
@@ -186,12 +186,6 @@ def run_planner_node(config: Config, controller: str | None = None, prefix: str 
     """``<prefix>/perception`` -> planner -> the guard (``go2-safety guard``: streaming, watchdog)
     until Ctrl-C / ``duration_s``. Between perception messages the last command is sent again
     every 10 ms (the planner's heartbeat)."""
-    from bridge.guard_client import GuardClient
-    from bridge.transport import open_session, session_config
-
-    from go2_safety.errors import ConfigError
-    from go2_safety.pose.runtime import LivePose
-
     if config.pose.source == "aruco":
         raise ConfigError("node planner: pose.source aruco needs the camera frames, which the planner node does not "
                           "see; use natnet, or zenoh with the pose published from the camera computer")

@@ -1,6 +1,7 @@
 """The in-process pipeline: camera frame -> perception -> Poisson h(x, t) -> planner -> command.
 
-Each stage has one ``step()``; :class:`Pipeline` chains them for one frame and returns a
+Each stage has one ``step()`` (their boundaries are typed in :mod:`go2_safety.experiment.stages`);
+:class:`Pipeline` chains them for one frame and returns a
 :class:`CommandMsg` that carries the frame's capture stamp (so the frame -> command latency
 is measured end to end) and every stage's wall time. The same stage objects run as
 separate Zenoh nodes (``go2_safety.experiment.nodes``).
@@ -16,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,42 +24,22 @@ from numpy.typing import NDArray
 from go2_safety.config import Config
 from go2_safety.config.controller import CONTROLLER_KINDS
 from go2_safety.errors import Go2SafetyError, InputError
+from go2_safety.experiment.stages import CommandMsg, FieldStep, PerceptionStep, PlannerStep, Pose
+from go2_safety.planning import PlanResult, make_planner
+from go2_safety.safety_function import SafetyFunction
 from go2_safety.scene.camera import calibrated_camera_config
+from perception import PerceptionPipeline, PerceptionResult
+from perception.frames import Payload
+from perception.geometry import CameraModel
+from perception.segmentation import Segmenter
 from perception.wire import ObstacleLayers
+from poisson_h import GridGeometry, SafetyField, SafetyFieldBuilder
 
 log = logging.getLogger(__name__)
 
 CONTROLLERS = CONTROLLER_KINDS  # the config's list (``controller.kind``), re-exported for the CLIs
-
-
-@dataclass(frozen=True)
-class CommandMsg:
-    """The pipeline's output for one frame.
-
-    Attributes:
-        capture_stamp: camera capture time of the frame this command answers [s].
-        u: (2,) world-frame velocity command [m/s] (zeros unless status is solved/slack).
-        status: planner status ('solved', 'slack', 'failed') or 'stale' / 'error'.
-        h: perceived h at the robot at capture time [m] (NaN when no field).
-        plan: (N+1, 2) planned positions [m] (empty when none).
-        slack: largest DCBF slack of the solution [m].
-        timings_ms: wall time per stage [ms]: perception's decode/segment/grid/flow,
-            'poisson', 'planner', and 'total'.
-        detail: one line on what went wrong ('' when nothing did).
-    """
-
-    capture_stamp: float
-    u: NDArray[np.float64]
-    status: str
-    h: float
-    plan: NDArray[np.float64]
-    slack: float
-    timings_ms: dict[str, float] = field(default_factory=dict)
-    detail: str = ""
-
-    @property
-    def fresh(self) -> bool:
-        return self.status in ("solved", "slack")
+__all__ = ["CONTROLLERS", "CommandMsg", "PerceptionStage", "Pipeline", "PlannerStage", "PlanningStage", "SafetyStage",
+           "planner_input_box"]
 
 
 def _zero(stamp: float, status: str, detail: str, timings: dict[str, float], h: float = float("nan")) -> CommandMsg:
@@ -73,15 +53,13 @@ class PerceptionStage:
     (``source: sim`` uncalibrated: the simulated camera's exact calibration).
     """
 
-    def __init__(self, config: Config, segmenter=None, camera=None) -> None:
-        from perception import PerceptionPipeline
-        from perception.geometry import CameraModel
-
+    def __init__(self, config: Config, segmenter: Segmenter | None = None, camera: CameraModel | None = None) -> None:
         if camera is None:
             camera = CameraModel.from_config(calibrated_camera_config(config.camera))
         self.pipeline = PerceptionPipeline(config, segmenter=segmenter, camera=camera)
 
-    def step(self, stamp: float, image, robot_pose, received: float | None = None):
+    def step(self, stamp: float, image: Payload, robot_pose: Pose | None,
+             received: float | None = None) -> PerceptionResult:
         return self.pipeline.step(stamp, image, robot_pose, received)
 
 
@@ -89,8 +67,6 @@ class SafetyStage:
     """PerceptionResult -> time-varying :class:`poisson_h.SafetyField` (warm-started)."""
 
     def __init__(self, config: Config, velocity_source: str = "kf") -> None:
-        from poisson_h import GridGeometry, SafetyFieldBuilder
-
         if velocity_source not in ("kf", "flow"):
             raise InputError(f"velocity_source must be 'kf' or 'flow', got {velocity_source!r}")
         self.velocity_source = velocity_source
@@ -106,7 +82,7 @@ class SafetyStage:
         valid = np.asarray(p.flow_valid, dtype=bool).reshape(-1)
         return np.where(valid[:, None], flow, kf)
 
-    def step(self, p: ObstacleLayers, yaw: float | None = None):
+    def step(self, p: ObstacleLayers, yaw: float | None = None) -> SafetyField:
         """Layers with no cell on the grid (tracks that left the arena) are skipped.
 
         ``yaw``: the robot's current yaw [rad], for a footprint with ``yaw_conservative: false``.
@@ -164,13 +140,12 @@ class PlannerStage:
         self._build(float(yaw))
 
     def _build(self, yaw: float) -> None:
-        from go2_safety.planning import make_planner
-
         self.yaw = yaw
         self.u_box = planner_input_box(self.config, yaw)
         self.planner = make_planner(self._ctl, u_box=self.u_box)
 
-    def step(self, field, position: NDArray[np.float64], now: float, yaw: float | None = None):
+    def step(self, field: SafetyFunction, position: NDArray[np.float64], now: float,
+             yaw: float | None = None) -> PlanResult:
         if yaw is not None and abs(np.angle(np.exp(1j * (yaw - self.yaw)))) > self.YAW_REBUILD:
             log.info("robot heading %.3f rad: planner input box rebuilt", yaw)
             self._build(float(yaw))
@@ -184,12 +159,13 @@ class PlanningStage:
     def __init__(self, config: Config, controller: str | None = None, velocity_source: str = "kf",
                  yaw: float = 0.0) -> None:
         self.config = config
-        self.safety = SafetyStage(config, velocity_source)
-        self.planner = PlannerStage(config, controller, yaw)
-        self.field = None            # newest SafetyField
+        self.safety: FieldStep = SafetyStage(config, velocity_source)
+        self.planner: PlannerStep = PlannerStage(config, controller, yaw)
+        self.field: SafetyFunction | None = None  # newest SafetyField
         self.field_stamp = -np.inf   # its capture stamp [s]
 
-    def step(self, p: ObstacleLayers, robot_pose, now: float, timings: dict[str, float] | None = None) -> CommandMsg:
+    def step(self, p: ObstacleLayers, robot_pose: Pose, now: float,
+             timings: dict[str, float] | None = None) -> CommandMsg:
         """``p``: a PerceptionResult (in-process, or decoded by the planner node); ``robot_pose`` (x, y, yaw); ``now`` [s]."""
         wall0 = time.perf_counter()
         timings = {} if timings is None else timings
@@ -222,19 +198,19 @@ class PlanningStage:
 class Pipeline:
     """Perception then planning for one frame, in one process."""
 
-    def __init__(self, config: Config, controller: str | None = None, *, segmenter=None, camera=None,
-                 velocity_source: str = "kf", yaw: float = 0.0) -> None:
+    def __init__(self, config: Config, controller: str | None = None, *, segmenter: Segmenter | None = None,
+                 camera: CameraModel | None = None, velocity_source: str = "kf", yaw: float = 0.0) -> None:
         self.config = config
-        self.perception = PerceptionStage(config, segmenter, camera)
-        self.planning = PlanningStage(config, controller, velocity_source, yaw)
-        self.last_perception = None
+        self.perception: PerceptionStep = PerceptionStage(config, segmenter, camera)
+        self.planning = PlanningStage(config, controller, velocity_source, yaw)  # a PlanningStep with its field state
+        self.last_perception: PerceptionResult | None = None
 
     @property
-    def field(self):
+    def field(self) -> SafetyFunction | None:
         """The newest safety field (None before the first good frame)."""
         return self.planning.field
 
-    def step(self, stamp: float, image, robot_pose, now: float | None = None,
+    def step(self, stamp: float, image: Payload, robot_pose: Pose, now: float | None = None,
              received: float | None = None) -> CommandMsg:
         """Process one frame captured at ``stamp`` [s]; plan from ``robot_pose`` (x, y, yaw) at ``now``.
 
