@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike
 
 from go2_safety.errors import InputError
 from go2_safety.planning.constraints import as_list, query
-from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult
+from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult, check_time
 from go2_safety.planning.qp_layout import FullLayout, PositionLayout
 from go2_safety.planning.dynamics import LinearDynamics
 from go2_safety.planning.rti_kernels import extend_linear, interp_rows, shift_blocks
@@ -222,9 +222,7 @@ class RTIPlanner(Planner):
         xk = mdl.check_state(x)
         hs = as_list(h, s.num_h)
         xg = self._goal_state(goal)
-        t = float(t)
-        if not math.isfinite(t):
-            raise InputError(f"time t must be finite seconds, got {t!r}")
+        t = check_time(t)
         times = t + self._dt_steps  # t + i dt, (N+1,) [s]
         xbar, ubar = self._initial_guess(float(t), xk, xg)
         lay.set_cost(xg, xk, self._u_prev)
