@@ -120,11 +120,18 @@ def as_list(h: SafetyFunction | Sequence[SafetyFunction], count: int) -> list[Sa
             f"expected {count} safety function(s), got {len(hs)}; the planner was built with num_h={count}"
         )
     for f in hs:
+        if type(f) in _CHECKED_TYPES:
+            continue
         if not all(callable(getattr(f, name, None)) for name in ("value", "gradient", "time_derivative")):
             raise InputError(
                 f"{type(f).__name__} is not a SafetyFunction: it needs value/gradient/time_derivative(points, t)"
             )
+        if all(callable(getattr(type(f), name, None)) for name in ("value", "gradient", "time_derivative")):
+            _CHECKED_TYPES.add(type(f))  # the class defines all three: later instances pass at once
     return hs
+
+
+_CHECKED_TYPES: set[type] = set()
 
 
 def query(h: SafetyFunction, points: Array, t: ArrayLike, gradient: bool = True) -> tuple[Array, Array | None]:

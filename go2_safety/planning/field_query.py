@@ -35,12 +35,12 @@ def _compiled():
     return _COMPILED
 
 
-def _kernel(flat, nk, rows, cols, x0, y0, inv_res, lo_x, lo_y, hi_x, hi_y, t0, dt, px, py, t, val, grad):
+def _kernel(flat, nk, rows, cols, x0, y0, inv_res, lo_x, lo_y, hi_x, hi_y, t0, dt, pts, t, val, grad):
     stride = rows * cols
     row_top = rows - 0.5
     ok = True
-    for i in range(px.shape[0]):
-        x, y = px[i], py[i]
+    for i in range(pts.shape[0]):
+        x, y = pts[i, 0], pts[i, 1]
         cf = (x - x0) * inv_res - 0.5
         rf = row_top - (y - y0) * inv_res
         cc = min(max(cf, 0.0), cols - 1.0)
@@ -86,29 +86,39 @@ def _kernel(flat, nk, rows, cols, x0, y0, inv_res, lo_x, lo_y, hi_x, hi_y, t0, d
     return ok
 
 
+_LAST: tuple = (None, None)  # (field, its kernel arguments): a step queries the same field 1-20 times
+
+
+def _field_args(h) -> tuple:
+    global _LAST
+    last = _LAST  # one tuple, so that a concurrent query never pairs a field with another's arguments
+    if last[0] is h:
+        return last[1]
+    g = h.geometry
+    rows, cols = g.shape
+    res = float(g.resolution)
+    xo, yo = float(g.origin[0]), float(g.origin[1])
+    args = (h.slices.reshape(-1), h.slices.shape[0], rows, cols, xo, yo, 1.0 / res, xo, yo, xo + cols * res,
+            yo + rows * res, float(h.t0), float(h.dt))
+    _LAST = (h, args)
+    return args
+
+
 def field_value_gradient(h, points: np.ndarray, t) -> tuple[np.ndarray, np.ndarray] | None:
     """(h (M,), dh/dp (M, 2)) of a ``poisson_h.SafetyField`` at points (M, 2) [m] and times
     (M,) or a scalar [s]; None when ``h`` is not exactly a SafetyField (use its methods)."""
     cls = type(h)
     if cls.__name__ != "SafetyField" or cls.__module__ != "poisson_h.field":
         return None
-    m = points.shape[0]
     if points.ndim != 2 or points.shape[1] != 2:
         raise InputError(f"SafetyField queries take points of shape (M, 2), got {points.shape}")
-    g = h.geometry
-    flat = h.slices.reshape(-1)
-    tt = np.asarray(t, dtype=np.float64)
-    if tt.shape != (m,):
-        tt = np.broadcast_to(tt, (m,)).copy()
-    px = np.ascontiguousarray(points[:, 0], dtype=np.float64)
-    py = np.ascontiguousarray(points[:, 1], dtype=np.float64)
-    rows, cols = g.shape
-    res = float(g.resolution)
-    xo, yo = float(g.origin[0]), float(g.origin[1])
+    m = points.shape[0]
+    args = _field_args(h)
+    tt = t if isinstance(t, np.ndarray) and t.shape == (m,) and t.dtype == np.float64 else \
+        np.broadcast_to(np.asarray(t, dtype=np.float64), (m,)).copy()
     val = np.empty(m)
     grad = np.empty((m, 2))
-    ok = _compiled()(flat, h.slices.shape[0], rows, cols, xo, yo, 1.0 / res, xo, yo, xo + cols * res, yo + rows * res,
-                 float(h.t0), float(h.dt), px, py, tt, val, grad)
+    ok = _compiled()(*args, np.asarray(points, dtype=np.float64), tt, val, grad)
     if not ok:
         raise InputError(f"SafetyField query returned NaN/inf at points {points[:3].tolist()} (non-finite points?)")
     return val, grad

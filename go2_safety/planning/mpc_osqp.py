@@ -40,7 +40,7 @@ from go2_safety.planning.constraints import as_list, query
 from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult, check_time
 from go2_safety.planning.qp_layout import FullLayout, PositionLayout
 from go2_safety.planning.dynamics import LinearDynamics
-from go2_safety.planning.rti_kernels import extend_linear, interp_rows, shift_blocks
+from go2_safety.planning.rti_kernels import extend_linear, interp_rows, merit_linear, shift_blocks
 
 _OK = {osqp.SolverStatus.OSQP_SOLVED}
 _MAYBE = {osqp.SolverStatus.OSQP_SOLVED_INACCURATE, osqp.SolverStatus.OSQP_MAX_ITER_REACHED}
@@ -158,6 +158,7 @@ class RTIPlanner(Planner):
         self._build()
         N = spec.horizon
         self._pos = np.asarray(mdl.position_index)
+        self._pos_all = bool(np.array_equal(self._pos, np.arange(mdl.n)))  # h reads the whole state
         self._steps = np.arange(N + 1)
         self._ramp = np.linspace(0.0, 1.0, N + 1)[:, None]
         self._w_rows = np.vstack([np.tile(spec.state_weights(), (N, 1)), spec.state_weights(terminal=True)])  # (N+1, n)
@@ -292,7 +293,7 @@ class RTIPlanner(Planner):
 
     def _linearise(self, xbar: Array, ubar: Array, xk: Array, hs: list, times: Array) -> Array:
         """Write the QP linearised at (xbar, ubar); returns h (N+1, nh) along xbar."""
-        pbar = xbar[:, self._pos]
+        pbar = xbar if self._pos_all else xbar[:, self._pos]
         hv, G = self._query_all(hs, pbar, times)
         lay = self.layout
         lay.linearise(xbar, ubar, xk, G, hv, pbar)
@@ -313,7 +314,7 @@ class RTIPlanner(Planner):
             self._solver.update(lay.q, lay.l, lay.u, Ax)
         self._solver.warm_start(self._z, self._y if self._y is not None else np.zeros(self.nrows))
         st, text, iters, prim_res, z, y = self._solver.solve()
-        if (st in _OK or (st in _MAYBE and prim_res <= self.accept_residual)) and np.all(np.isfinite(z)):
+        if (st in _OK or (st in _MAYBE and prim_res <= self.accept_residual)) and np.isfinite(z).all():
             self._z, self._y = z, y
             return z.copy(), iters, text
         return None, iters, text
@@ -337,6 +338,11 @@ class RTIPlanner(Planner):
         ``hv`` (N+1, nh): h along xs when already known. The cost is ``stage_costs`` summed
         plus the terminal term, written out here (one call per line-search trial)."""
         s, mdl = self.spec, self.spec.model
+        if hv is None:
+            hv, _ = self._query_all(hs, xs if self._pos_all else xs[:, self._pos], times, gradient=False)
+        if self._AB is not None:  # one compiled pass (same sums)
+            return merit_linear(xs, us, xg, self._w_rows, s.r, s.r_rate, self._u_prev, self._AB[0], self._AB[1], hv,
+                                s.alpha, s.terminal_margin, mu)
         e = xs - xg
         cost = float((e * e * self._w_rows).sum()) + s.r * float((us * us).sum())
         if s.r_rate > 0:
@@ -344,8 +350,6 @@ class RTIPlanner(Planner):
             du = us[1:] - us[:-1]
             cost += s.r_rate * (float(d0 @ d0) + float((du * du).sum()))
         defect = float(np.abs(xs[1:] - mdl.step(xs[:-1], us)).sum())
-        if hv is None:
-            hv, _ = self._query_all(hs, xs[:, self._pos], times, gradient=False)
         viol = float(np.maximum(0.0, s.alpha * hv[:-1] - hv[1:]).sum())
         if s.terminal_margin is not None:
             viol += float(np.maximum(0.0, s.terminal_margin - hv[-1]).sum())

@@ -106,3 +106,52 @@ def position_rows(G, hv, alpha, abuf, off_next, off_prev, off_term, margin, l, u
     """The linearised rows of ``qp_layout.PositionLayout`` written in place (see its ``linearise``)."""
     _jit(_position_rows)(G, hv, float(alpha), abuf, int(off_next), int(off_prev), int(off_term), float(margin), l,
                          u, int(r_cbf), C, CA, xbar, box_l, box_u)
+
+
+def _merit_linear(xs, us, xg, w_rows, r, r_rate, u_prev, A, B, hv, alpha, margin, has_margin, mu):
+    n1, n = xs.shape
+    N, m = us.shape
+    cost = 0.0
+    for i in range(n1):
+        for a in range(n):
+            e = xs[i, a] - xg[a]
+            cost += e * e * w_rows[i, a]
+    uu = 0.0
+    for i in range(N):
+        for b in range(m):
+            uu += us[i, b] * us[i, b]
+    cost += r * uu
+    if r_rate > 0.0:
+        rr = 0.0
+        for b in range(m):
+            d = us[0, b] - u_prev[b]
+            rr += d * d
+        for i in range(1, N):
+            for b in range(m):
+                d = us[i, b] - us[i - 1, b]
+                rr += d * d
+        cost += r_rate * rr
+    defect = 0.0
+    for i in range(N):
+        for a in range(n):
+            v = xs[i + 1, a]
+            for c in range(n):
+                v -= A[a, c] * xs[i, c]
+            for b in range(m):
+                v -= B[a, b] * us[i, b]
+            defect += abs(v)
+    viol = 0.0
+    for j in range(hv.shape[1]):
+        for i in range(N):
+            viol += max(0.0, alpha * hv[i, j] - hv[i + 1, j])
+        if has_margin:
+            viol += max(0.0, margin - hv[N, j])
+    return cost + mu * (defect + viol)
+
+
+def merit_linear(xs, us, xg, w_rows, r, r_rate, u_prev, A, B, hv, alpha, margin, mu) -> float:
+    """The RTI line search's L1 merit for a linear model x+ = A x + B u (``RTIPlanner._merit``):
+    sum of stage and terminal costs (weights ``w_rows`` (N+1, n)) + mu (||defect||_1 + DCBF
+    violation of h (N+1, nh) [+ terminal margin, None = none])."""
+    return _jit(_merit_linear)(xs, us, xg, w_rows, float(r), float(r_rate), u_prev, A, B, hv, float(alpha),
+                               0.0 if margin is None else float(margin), margin is not None, float(mu))
