@@ -9,7 +9,9 @@ Each :meth:`SafetyFieldBuilder.step`:
    so buffering once before advecting equals advecting then buffering;
 3. solves, in one batch warm-started from the previous step's slices, every slice whose
    buffered occupancy changed since the previous step (a slice equal to the previous step's
-   slice of the same index keeps its solution: a still scene costs only the setup);
+   slice of the same index keeps its solution: a still scene costs only the setup), and of
+   several identical slices only the first (no moving obstacle, or one that has left the
+   grid: the later slices copy its solution);
 4. returns a :class:`SafetyField` and records :attr:`last_diagnostics`.
 """
 
@@ -236,46 +238,62 @@ class SafetyFieldBuilder:
     def _solve(self, slices: NDArray[np.bool_], t0: float, start: float) -> SafetyField:
         if not np.isfinite(t0):
             raise InputError(f"t0 must be a finite time in seconds, got {t0}")
+        n = len(slices)
         prev, prev_slices = self._previous, self._previous_slices
         warm = prev is not None and prev_slices is not None and prev.shape == slices.shape
         if warm:
-            changed = (slices != prev_slices).reshape(len(slices), -1).any(axis=1)
+            changed = (slices != prev_slices).reshape(n, -1).any(axis=1)
         else:
-            changed = np.ones(len(slices), bool)
+            changed = np.ones(n, bool)
+        # identical slices (no moving obstacle, or one that has left the grid by slice k) are
+        # solved once: rep[k] is a kept (unchanged) slice equal to slice k if there is one, else
+        # the first changed slice equal to it
+        first: dict[bytes, int] = {}
+        keys = [sl.tobytes() for sl in slices]
+        for k in np.flatnonzero(~changed):
+            first.setdefault(keys[k], int(k))
+        rep = np.array([first.setdefault(key, k) for k, key in enumerate(keys)])
+        todo = changed & (rep == np.arange(n))  # the slices solved now
         h = prev if warm else np.zeros(slices.shape)  # replaced, or copied before a partial update
         # worst residual over the slices returned: the kept slices' (from earlier steps) and the new ones
-        residual = self._previous_residual if warm and not changed.all() else 0.0
+        residual = self._previous_residual if warm and not todo.all() else 0.0
         cycles, solve_s, converged = 0, 0.0, True
         setup = time.perf_counter() - start
-        if changed.any():
+        if todo.any():
             prev_v = self._previous_guidance
-            every = bool(changed.all())  # the usual case with moving obstacles: no fancy-index copies
+            every = bool(todo.all())  # the usual case with moving obstacles: no fancy-index copies
             warm_v = None
-            if warm and prev_v is not None and prev_v.shape[0] == len(slices):
-                warm_v = prev_v if every else prev_v[changed]
-            f, dirichlet = self.solver.problem(slices if every else slices[changed], warm_v)
+            if warm and prev_v is not None and prev_v.shape[0] == n:
+                warm_v = prev_v if every else prev_v[todo]
+            f, dirichlet = self.solver.problem(slices if every else slices[todo], warm_v)
             v = self.solver.last_guidance
             if v is not None:
-                if warm_v is not None and every:
+                if every:
                     self._previous_guidance = v
-                elif warm_v is not None:
-                    prev_v[changed] = v
                 else:
-                    full = np.zeros((len(slices),) + v.shape[1:])
-                    full[changed] = v
+                    full = prev_v.copy() if warm_v is not None else np.zeros((n,) + v.shape[1:])
+                    full[todo] = v
                     self._previous_guidance = full
             setup = time.perf_counter() - start
-            h_new, info = self.solver.solve(f, dirichlet, (prev if every else prev[changed]) if warm else None)
+            h_new, info = self.solver.solve(f, dirichlet, (prev if every else prev[todo]) if warm else None)
             if every:
                 h = h_new
             else:  # a copy: the previous step's field still holds prev
                 h = h.copy()
-                h[changed] = h_new
+                h[todo] = h_new
             residual = max(residual, info.residual)
             cycles, solve_s, converged = info.cycles, info.seconds, info.converged
+        dup = np.flatnonzero(changed & (rep != np.arange(n)))
+        if dup.size:
+            if h is prev:
+                h = h.copy()
+            h[dup] = h[rep[dup]]  # representatives are kept or solved slices: final
+            g = self._previous_guidance
+            if g is not None and g.shape[0] == n:
+                g[dup] = g[rep[dup]]
         self._previous, self._previous_slices, self._previous_residual = h, slices.copy(), residual
         self.last_diagnostics = BuildDiagnostics(
             residual=residual, cycles=cycles, solve_s=solve_s, setup_s=setup,
-            converged=converged, warm=warm, solved_slices=int(changed.sum()),
+            converged=converged, warm=warm, solved_slices=int(todo.sum()),
         )
         return SafetyField(h, self.geometry, t0, self.poisson.slice_dt)

@@ -231,26 +231,27 @@ def _pcg_one(x, b, U, WR, WB, red, E, F, R, r, p, ap, off, hs, ws, pre, post, co
 def _load(f, dmask, x0, vals, has_x0, has_vals, res2, x, b, U):  # pragma: no cover - compiled
     """Fill one slice's haloed x (x0 on unknowns, Dirichlet data), b = -r^2 f on unknowns and U.
 
-    Returns the residual scale max |b| (+ 4 max |Dirichlet data|).
+    ``x0`` / ``vals`` are all-zero grids when ``has_x0`` / ``has_vals`` is false (the flags are
+    kept for the callers; the loops read the arrays either way, without branches, so they
+    vectorise: the branchy per-cell version cost about 45 us per 120 x 120 slice, a third of a
+    CG iteration). Returns the residual scale max |b| (+ 4 max |Dirichlet data|).
     """
     rows, cols = f.shape
     W = cols + 2
     bmax, vmax = 0.0, 0.0
     for i in range(rows):
         o = (i + 1) * W + 1
+        xr, br, ur = x[o : o + cols], b[o : o + cols], U[o : o + cols]
+        dr, fr, x0r, vr = dmask[i], f[i], x0[i], vals[i]
         for j in range(cols):
-            if dmask[i, j]:
-                v = vals[i, j] if has_vals else 0.0
-                x[o + j] = v
-                b[o + j] = 0.0
-                U[o + j] = 0.0
-                vmax = max(vmax, abs(v))
-            else:
-                x[o + j] = x0[i, j] if has_x0 else 0.0
-                bv = -res2 * f[i, j]
-                b[o + j] = bv
-                U[o + j] = 1.0
-                bmax = max(bmax, abs(bv))
+            u = 0.0 if dr[j] else 1.0
+            v = (1.0 - u) * vr[j]
+            xr[j] = u * x0r[j] + v
+            bv = -res2 * u * fr[j]
+            br[j] = bv
+            ur[j] = u
+            bmax = max(bmax, abs(bv))
+            vmax = max(vmax, abs(v))
     return bmax + 4.0 * vmax
 
 

@@ -78,3 +78,35 @@ def test_builder_slices_equal_the_per_slice_shifts():
             for layer, v in zip(layers, vel):
                 _or_shifted(ref, layer, 0, 0, -v[1] * k * cells, v[0] * k * cells)
             np.testing.assert_array_equal(got[k], ref)
+
+
+def test_identical_slices_are_solved_once_and_match_the_direct_solve():
+    """A ball that leaves the grid within the horizon: its later slices equal the static-only
+    slice, so one solve serves them all; each slice still equals its own direct solve."""
+    from go2_safety.config import PoissonConfig
+    from poisson_h import GridGeometry, SafetyFieldBuilder, solve_direct
+    from poisson_h.guidance import guidance_forcing
+
+    geo = GridGeometry(origin=(0.0, 0.0), resolution=0.03, shape=(48, 48))
+    x, y = geo.cell_centers()
+    static = np.zeros(geo.shape, bool)
+    static[20:28, 4:8] = True
+    cfg = PoissonConfig(slices=6, tol=1e-4, guidance_tol=1e-5)
+    builder = SafetyFieldBuilder(geo, None, cfg)
+    ball = np.hypot(x - 1.2, y - 0.7) <= 0.12
+    field = builder.step(static, [ball], [[3.0, 0.0]], t0=0.0)  # 0.3 m per slice: off the grid from slice 2
+    occ = builder.buffered_slices(static, [ball], [[3.0, 0.0]])
+    assert (occ[2:] == static).all() and not (occ[1] == static).all()
+    assert builder.last_diagnostics.solved_slices == 3
+    for k in range(6):
+        d = dirichlet_mask(occ[k])
+        h_ref = solve_direct(guidance_forcing(occ[k], 0.03), d, 0.03)
+        assert np.abs(field.slices[k] - h_ref).max() <= 2e-3 * np.abs(h_ref).max(), k
+    # no moving obstacle: every slice is the same grid, solved once
+    field = builder.step(static, [], np.zeros((0, 2)), t0=1.0 / 60)
+    assert builder.last_diagnostics.solved_slices == 0  # slices 2.. were already the static grid: kept
+    assert all(np.array_equal(field.slices[k], field.slices[2]) for k in range(6))
+    builder.reset()
+    field = builder.step(static, [], np.zeros((0, 2)), t0=2.0 / 60)
+    assert builder.last_diagnostics.solved_slices == 1
+    assert all(np.array_equal(field.slices[k], field.slices[0]) for k in range(6))
