@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from go2_safety.errors import InputError
+from go2_safety.planning.field_query import field_value_gradient
 from go2_safety.safety_function import SafetyFunction
 
 Array = NDArray[np.float64]
@@ -119,15 +120,27 @@ def as_list(h: SafetyFunction | Sequence[SafetyFunction], count: int) -> list[Sa
             f"expected {count} safety function(s), got {len(hs)}; the planner was built with num_h={count}"
         )
     for f in hs:
+        if type(f) in _CHECKED_TYPES:
+            continue
         if not all(callable(getattr(f, name, None)) for name in ("value", "gradient", "time_derivative")):
             raise InputError(
                 f"{type(f).__name__} is not a SafetyFunction: it needs value/gradient/time_derivative(points, t)"
             )
+        if all(callable(getattr(type(f), name, None)) for name in ("value", "gradient", "time_derivative")):
+            _CHECKED_TYPES.add(type(f))  # the class defines all three: later instances pass at once
     return hs
 
 
+_CHECKED_TYPES: set[type] = set()
+
+
 def query(h: SafetyFunction, points: Array, t: ArrayLike, gradient: bool = True) -> tuple[Array, Array | None]:
-    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked."""
+    """h and dh/dp at points (M, d) and times (M,) or scalar, with shapes and finiteness checked.
+
+    A ``poisson_h.SafetyField`` is queried in one compiled pass (:mod:`.field_query`)."""
+    fast = field_value_gradient(h, points, t)
+    if fast is not None:
+        return fast if gradient else (fast[0], None)
     m, d = points.shape
     val = np.asarray(h.value(points, t), dtype=np.float64)
     if val.shape != (m,):
