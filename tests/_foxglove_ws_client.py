@@ -43,7 +43,10 @@ class FoxgloveClient:
     _classes: dict[int, type] = field(default_factory=dict)
 
     def __enter__(self) -> "FoxgloveClient":
-        self.ws = connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=10, max_size=None).__enter__()
+        # max_queue=None: keep reading frames while the test is busy elsewhere (a full queue stops the
+        # reads, pongs included, and the keepalive then closes the connection on a loaded machine)
+        self.ws = connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=10, max_size=None,
+                          max_queue=None).__enter__()
         assert self.ws.subprotocol == SUBPROTOCOL, self.ws.subprotocol
         return self
 
