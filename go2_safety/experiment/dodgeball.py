@@ -35,7 +35,6 @@ from __future__ import annotations
 import logging
 import math
 import socket
-import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -44,15 +43,17 @@ from pathlib import Path
 import numpy as np
 
 from go2_safety.config import Config
+from go2_safety.config.latency import LatencyConfig
 from go2_safety.errors import BridgeError
 from go2_safety.experiment.annotations import AnnotatedRecorder
-from go2_safety.experiment.outcome import check_truth
-from go2_safety.experiment.pipeline import CommandMsg, Pipeline
+from go2_safety.experiment.frame_loop import FrameJob, FrameProcessor, FrameScheduler
+from go2_safety.experiment.outcome import TruthCheck, check_truth
+from go2_safety.experiment.pipeline import Pipeline
 from go2_safety.experiment.report import FIG5_TIMES
-from go2_safety.experiment.timeline import FrameQueue, FrameTiming, PoseHistory, boundaries
+from go2_safety.experiment.timeline import FrameTiming, PoseHistory, boundaries
 from go2_safety.experiment.trial_log import TrialLog
-from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World
-from go2_safety.scene.renderer import RobotMarker
+from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World, WorldState
+from go2_safety.scene.renderer import RenderedFrame, RobotMarker
 from perception.simscene import configure_for_scenario
 
 log = logging.getLogger(__name__)
@@ -133,6 +134,249 @@ def _pose_provider(source):
     return provider
 
 
+def _truth_pose(sim) -> tuple[float, float, float, float]:
+    """The simulated Go2's true (t [s], x [m], y [m], yaw [rad])."""
+    tr = sim.truth()
+    return (tr.t, tr.x, tr.y, tr.yaw)
+
+
+class TrialPose:
+    """The planner's pose source in a trial, and what the simulator sends it after every step:
+    NatNet frames from a simulated Motive (``natnet``, unicast on a free loopback port) or its
+    true pose on ``pose.zenoh.key`` over its own session (``zenoh``); the other sources are
+    sent nothing. Opened into ``stack`` (closed with it); :meth:`start` once the link is up."""
+
+    def __init__(self, stack: ExitStack, config: Config, name: str, clock, link, sim, endpoint: str,
+                 seed: int, label: str) -> None:
+        from go2_safety.pose.sources import open_pose_source
+
+        self.config, self.name, self.sim, self.label = config, name, sim, label
+        self.motive, self._zpub = None, None
+        natnet_cfg = None
+        if name == "natnet":
+            from go2_safety.pose.natnet_server import SimMotive
+
+            ncfg = config.pose.natnet.replace(server="127.0.0.1", local="127.0.0.1",
+                                              command_port=0, multicast=False)
+            self.motive = stack.enter_context(SimMotive(ncfg, config.pose.sim, seed=seed))
+            natnet_cfg = self.motive.client_config()
+        pose_cfg = config
+        if name == "zenoh":  # the simulator publishes its true pose on pose.zenoh.key (its own session)
+            pose_cfg = config.replace(pose=config.pose.replace(
+                zenoh=config.pose.zenoh.replace(listen=(), connect=(endpoint,))))
+        self.source = open_pose_source(pose_cfg, clock, source=name, link=link, natnet=natnet_cfg,
+                                       truth_fn=lambda: _truth_pose(sim))
+        stack.callback(self.source.close)
+
+    def start(self, link) -> None:
+        """Start the source, give the link its pose provider, open the Zenoh relay, send the first pose."""
+        self.source.start()
+        link.set_pose_provider(_pose_provider(self.source), self.config.pose.stale_s)
+        if self.name == "zenoh":
+            from bridge.clock import wait_for
+
+            key = self.config.pose.zenoh.key
+            self._zpub = self.sim.session.declare_publisher(key)
+            if not wait_for(lambda: self._zpub.matching_status.matching, 5.0):
+                raise BridgeError(f"trial: nothing subscribes to the pose key {key!r}")
+        self.publish()
+
+    def publish(self) -> None:
+        """After each step: the pose the simulator's mocap (NatNet) or pose relay (Zenoh) sends,
+        waited for until the source has it (2 s)."""
+        if self.motive is None and self._zpub is None:
+            return
+        tr, n = self.sim.truth(), self.source.tracker.count
+        if self.motive is not None:
+            self.motive.publish(tr.t, (tr.x, tr.y, tr.yaw))
+        else:
+            from go2_safety.pose.types import PoseSample
+            from go2_safety.pose.zenoh_source import encode_pose
+
+            self._zpub.put(encode_pose(PoseSample(tr.t, tr.x, tr.y, tr.yaw, "sim")))
+        if not self.source.tracker.wait_count(n + 1, 2.0):
+            log.warning("trial %s: %s pose at %.3f s not received", self.label, self.name, tr.t)
+
+
+class TrialRecording:
+    """What a trial writes to its annotated recording (MCAP and/or live view); no-ops without one."""
+
+    def __init__(self, recorder: AnnotatedRecorder | None, pose_source: str) -> None:
+        self.recorder, self.pose_source = recorder, pose_source
+
+    def image(self, t: float, jpeg: bytes) -> None:
+        if self.recorder is not None:
+            self.recorder.write_image(t, jpeg)
+
+    def ground_truth(self, t: float, robot, state: WorldState, truth: TruthCheck) -> None:
+        if self.recorder is not None:
+            self.recorder.write_json("/truth/ground_truth", t, _truth_record(t, robot, state, truth),
+                                     "go2_safety.GroundTruth")
+
+    def command(self, job: FrameJob, pipeline: Pipeline) -> None:
+        """A frame's command (at the instant it is ready) and the error of the pose it used."""
+        if self.recorder is None:
+            return
+        ft, pose, truth = job.timing, job.pose, job.truth_pose
+        self.recorder.frame(ft.capture, None, pose, job.command, pipeline, at=ft.ready)
+        self.recorder.write_json("/pose/error", ft.ready, {
+            "stamp": ft.capture, "source": self.pose_source, "pose_used": list(pose), "pose_stamp": job.pose_stamp,
+            "truth": list(truth), "error_m": job.pose_error,
+            "yaw_error_rad": float(np.remainder(pose[2] - truth[2] + np.pi, 2 * np.pi) - np.pi)},
+            "go2_safety.PoseError")
+
+    def link_record(self, t_end: float, faults: list[str], events) -> None:
+        """The link's faults (at the end) and every stop, re-arm, rejection, peer loss (simulated time)."""
+        if self.recorder is None:
+            return
+        for line in faults:
+            self.recorder.write_json("/bridge/faults", t_end, {"fault": line}, "go2_safety.BridgeFault")
+        for ev in list(events):
+            self.recorder.write_json("/events", max(0.0, ev.t), ev.to_json(), "go2_safety.Event")
+
+
+class TrialScene:
+    """The simulated world and its overhead camera; the robot's pose comes from the simulated Go2."""
+
+    def __init__(self, config: Config, scenario: ScenarioConfig) -> None:
+        self.scenario = scenario
+        self.world = World(scenario)
+        self.renderer = SceneRenderer(scenario, OverheadCamera.from_config(config.camera), config.camera.jpeg_quality,
+                                      robot_marker=RobotMarker.from_config(config.pose.aruco))
+
+    def state(self, k: int, t: float, robot) -> WorldState:
+        """The world at capture k, time t [s], with the robot's true pose and velocity set."""
+        self.world.set_robot_pose((robot.x, robot.y, robot.yaw), (robot.vx, robot.vy, robot.yaw_rate))
+        return self.world.state() if k == 0 else self.world.step(t - self.world.t)
+
+    def judge(self, t: float, robot, state: WorldState) -> TruthCheck:
+        """The ground-truth check of the robot's body against the ball and the walls."""
+        sc = self.scenario
+        L, W = sc.robot_size[:2]
+        return check_truth(t - sc.release_time, (robot.x, robot.y, robot.yaw), state.ball_position[:2],
+                           sc.ball.radius, L, W, sc.safe_region)
+
+
+class LinkStepper:
+    """Lock-steps the bridge and the simulated Go2 from one boundary to the next. A lost peer or a
+    wire that breaks mid-step is logged and the trial goes on without delivery: the robot keeps
+    its last Move for its hold time, then stops by itself, and that is observed and recorded."""
+
+    def __init__(self, lock, link, sim, clock, label: str) -> None:
+        self.lock, self.link, self.sim, self.clock, self.label = lock, link, sim, clock, label
+        self.lost = False
+        self.faults: list[str] = []  # the wire's breaks ("<t>s link: <error>")
+
+    def step(self, b: float, b_next: float) -> None:
+        reason = self.link.stop_reason
+        if reason is not None and reason.kind == "lost_peer" and not self.lost:
+            self.lost = True
+            log.warning("trial %s: link lost at t = %.2f s: %s", self.label, b, reason)
+        t_before = self.clock.now()
+        try:
+            self.lock.step(b_next - b, deliver=not self.lost)
+        except BridgeError as err:
+            self.lost = True
+            self.faults.append(f"{b:.3f}s link: {err}")
+            log.warning("trial %s: %s", self.label, err)
+            if self.clock.now() == t_before:
+                self.clock.advance(b_next - b)
+                self.sim.advance(b_next - b)
+
+
+def _prepared_pipeline(config: Config, scenario: ScenarioConfig, controller: str, scene: TrialScene,
+                       start: tuple[float, float, float], dt: float) -> Pipeline:
+    """The trial's pipeline, configured as the simulated operator does (prompts on the held ball,
+    the ramp's footprint as a static polygon), warmed up, and pre-rolled: the lab's pipeline runs
+    before the trial, so it sees a few frames of the resting scene before t = 0 (not charged,
+    not recorded) and its first-frame costs are behind it."""
+    pcfg = configure_for_scenario(config, scenario)
+    warm_up(pcfg, scenario, controller)
+    pipeline = Pipeline(pcfg, controller, yaw=scenario.robot_yaw)
+    first = scene.renderer.render(scene.world.state()).jpeg
+    for j in range(PRE_ROLL, 0, -1):
+        pipeline.step(-j * dt, first, start, now=-j * dt)
+    return pipeline
+
+
+def _new_log(controller: str, seed: int, scenario: ScenarioConfig, pose_source: str) -> TrialLog:
+    tlog = TrialLog(controller=controller, seed=seed, scenario={
+        "foot_speed": scenario.foot_speed, "release_height": scenario.release_height,
+        "launch_offset": scenario.launch_offset, "ramp_heading": scenario.ramp.heading,
+        "robot_start": list(scenario.robot_start)})
+    tlog.pose_source = pose_source
+    return tlog
+
+
+class TrialLoop:
+    """One trial's work at each step boundary: at a capture, the frame (fault hook, camera,
+    ground truth, log, recording); then the pipeline's events up to the next boundary; at a Move
+    tick, the ready commands to the bridge."""
+
+    def __init__(self, scene: TrialScene, pipeline: Pipeline, link, sim, processor: FrameProcessor,
+                 recording: TrialRecording, tlog: TrialLog, latency: LatencyConfig, dt: float,
+                 fault: FaultHook | None) -> None:
+        self.scene, self.pipeline, self.link, self.sim = scene, pipeline, link, sim
+        self.processor, self.recording, self.tlog = processor, recording, tlog
+        self.frames = FrameScheduler(processor.begin, self.command_ready, latency.frame_queue)
+        self.camera_s, self.dt, self.fault = latency.camera_s, dt, fault
+        self.timings: list[FrameTiming] = []
+        self.pose_errors: list[float] = []
+
+    def command_ready(self, job: FrameJob) -> None:
+        """A frame's command is ready: its pose error is kept and it is recorded."""
+        self.pose_errors.append(job.pose_error)
+        self.recording.command(job, self.pipeline)
+
+    def capture(self, k: int, b: float, robot) -> None:
+        """Capture k at b [s]: the fault hook, the camera frame to the pipeline, the truth check and log."""
+        state = self.scene.state(k, b, robot)
+        ctx = TrialContext(k, b, self.link, self.sim, self.pipeline)
+        if self.fault is not None:
+            self.fault(ctx)
+        frame = self.scene.renderer.render(state)
+        ft = FrameTiming(k, b, b + self.camera_s)
+        self.timings.append(ft)
+        if ctx.camera_on:
+            self.frames.arrive(ft, frame.jpeg)
+            self.recording.image(b, frame.jpeg)
+        truth = self.scene.judge(b, robot, state)
+        self._log(truth, robot, state)
+        if ctx.camera_on:
+            self._snapshot(truth.t, frame, robot, state)
+        self.recording.ground_truth(b, robot, state, truth)
+
+    def tick(self, b: float) -> None:
+        """The Move tick at b [s]: every command ready by then goes to the bridge."""
+        for job in self.frames.due(b):
+            self.link.submit(float(job.command.u[0]), float(job.command.u[1]), stamp=job.timing.ready)
+
+    def _log(self, truth: TruthCheck, robot, state: WorldState) -> None:
+        eff = self.frames.effective
+        status = eff.status if eff is not None else "no-command"
+        if self.processor.no_pose:
+            status = "no-pose"
+        self.tlog.append(t=truth.t, robot=(robot.x, robot.y, robot.yaw), ball=state.ball_position[:2],
+                         h=eff.h if eff is not None else float("nan"),
+                         command=eff.u if eff is not None else (0.0, 0.0), status=status,
+                         solve_ms=eff.timings_ms.get("planner", 0.0) if eff is not None else 0.0,
+                         latency_ms=0.0, truth=truth,
+                         pose_error=self.pose_errors[-1] if self.pose_errors else float("nan"))
+
+    def _snapshot(self, t_rel: float, frame: RenderedFrame, robot, state: WorldState) -> None:
+        """Fig. 5's frames: the camera image, the poses, the robot's newest h slice and the perceived obstacle."""
+        if not any(abs(t_rel - ts) < 0.5 * self.dt for ts in FIG5_TIMES):
+            return
+        p = self.pipeline.last_perception
+        obstacle = None
+        if p is not None and len(p.dynamic_layers):
+            obstacle = np.any(np.stack([np.asarray(x, bool) for x in p.dynamic_layers]), axis=0)
+        h = self.pipeline.field
+        self.tlog.snapshots.append({
+            "t": t_rel, "jpeg": frame.jpeg, "robot": (robot.x, robot.y, robot.yaw), "ball": tuple(state.ball_position[:2]),
+            "h": None if h is None else np.array(h.slices[0]), "obstacle": obstacle})
+
+
 def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, duration_s: float = 4.0,
               mcap_path: str | Path | None = None, fault: FaultHook | None = None,
               trial_seed: int = 0, endpoint: str | None = None, link_endpoint: str | None = None,
@@ -149,247 +393,54 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         pose_source: overrides ``config.pose.source`` (natnet, aruco, odometry, zenoh, truth).
     """
     from bridge import Go2Link, Lockstep, ManualClock, SimGo2
-    from go2_safety.pose.sources import open_pose_source
 
     if tuple(config.arena.goal) != tuple(scenario.robot_start):  # the robot holds where it starts (paper Sec. V)
         config = config.replace(arena=config.arena.replace(goal=tuple(scenario.robot_start)))
-    lat = config.latency
-    fps = config.camera.fps
-    dt = 1.0 / fps
+    lat, dt = config.latency, 1.0 / config.camera.fps
     ep = endpoint or loopback_endpoint()
     link_ep = link_endpoint or ep
     bcfg = config.bridge.replace(listen=(), connect=(link_ep,))
     start = (scenario.robot_start[0], scenario.robot_start[1], scenario.robot_yaw)
-    L, W = scenario.robot_size[:2]
-    clock = ManualClock(0.0)
-    cam = OverheadCamera.from_config(config.camera)
-    renderer = SceneRenderer(scenario, cam, config.camera.jpeg_quality,
-                             robot_marker=RobotMarker.from_config(config.pose.aruco))
-    world = World(scenario)
-    tlog = TrialLog(controller=controller, seed=trial_seed, scenario={
-        "foot_speed": scenario.foot_speed, "release_height": scenario.release_height,
-        "launch_offset": scenario.launch_offset, "ramp_heading": scenario.ramp.heading,
-        "robot_start": list(scenario.robot_start)})
     source_name = pose_source or config.pose.source
-    tlog.pose_source = source_name
+    label = f"{controller}/{trial_seed}"
+    clock = ManualClock(0.0)
+    scene = TrialScene(config, scenario)
+    tlog = _new_log(controller, trial_seed, scenario, source_name)
     # The lock-stepped link ticks at every capture (one Zenoh round trip per frame): a command
     # handed over at r goes out at the first capture instant >= r (bridge.rate_hz is not simulated).
     timeline = boundaries(duration_s, dt, dt)
-    timings: list[FrameTiming] = []
-    recorder = None
     with ExitStack() as stack:
         sim = stack.enter_context(SimGo2(bcfg, endpoint=ep, clock=clock, initial_pose=start))
         link = stack.enter_context(Go2Link(bcfg, clock=clock, connect=(link_ep,)))
-        motive, natnet_cfg = None, None
-        if source_name == "natnet":  # the simulated Motive, unicast on a free loopback port
-            from go2_safety.pose.natnet_server import SimMotive
-
-            ncfg = config.pose.natnet.replace(server="127.0.0.1", local="127.0.0.1",
-                                              command_port=0, multicast=False)
-            motive = stack.enter_context(SimMotive(ncfg, config.pose.sim, seed=trial_seed))
-            natnet_cfg = motive.client_config()
-        pose_cfg = config
-        if source_name == "zenoh":  # the simulator publishes its true pose on pose.zenoh.key (its own session)
-            pose_cfg = config.replace(pose=config.pose.replace(
-                zenoh=config.pose.zenoh.replace(listen=(), connect=(ep,))))
-        source = open_pose_source(pose_cfg, clock, source=source_name, link=link, natnet=natnet_cfg,
-                                  truth_fn=lambda: (lambda tr: (tr.t, tr.x, tr.y, tr.yaw))(sim.truth()))
-        stack.callback(source.close)
+        pose = TrialPose(stack, config, source_name, clock, link, sim, ep, trial_seed, label)
+        recorder = None
         if mcap_path is not None or live is not None:
             recorder = stack.enter_context(AnnotatedRecorder(mcap_path, config, controller, {
                 "scenario": scenario.model_dump_json(), "trial_seed": str(trial_seed),
                 "latency": lat.model_dump_json()}, live=live))
+        recording = TrialRecording(recorder, source_name)
         lock = Lockstep(link, sim, clock, timeout=2.0)
         lock.wait_connected()
-        source.start()
-        link.set_pose_provider(_pose_provider(source), config.pose.stale_s)
-
-        zpub = None
-        if source_name == "zenoh":
-            from bridge.clock import wait_for
-            from go2_safety.pose.zenoh_source import encode_pose
-            from go2_safety.pose.types import PoseSample
-
-            zpub = sim.session.declare_publisher(config.pose.zenoh.key)
-            if not wait_for(lambda: zpub.matching_status.matching, 5.0):
-                raise BridgeError(f"trial: nothing subscribes to the pose key {config.pose.zenoh.key!r}")
-
-        def publish_mocap() -> None:
-            """After each step: the pose the simulator's mocap (NatNet) or pose relay (Zenoh) sends."""
-            if motive is None and zpub is None:
-                return
-            tr_now, n = sim.truth(), source.tracker.count
-            if motive is not None:
-                motive.publish(tr_now.t, (tr_now.x, tr_now.y, tr_now.yaw))
-            else:
-                zpub.put(encode_pose(PoseSample(tr_now.t, tr_now.x, tr_now.y, tr_now.yaw, "sim")))
-            if not source.tracker.wait_count(n + 1, 2.0):
-                log.warning("trial %s/%d: %s pose at %.3f s not received", controller, trial_seed, source_name, tr_now.t)
-
-        publish_mocap()
-        # The simulated operator: prompts on the held ball, the ramp's footprint as a static polygon.
-        pcfg = configure_for_scenario(config, scenario)
-        warm_up(pcfg, scenario, controller)
-        pipeline = Pipeline(pcfg, controller, yaw=scenario.robot_yaw)
-        # Pre-roll: the lab's pipeline runs before the trial; a few frames of the resting scene
-        # before t = 0 (not charged, not recorded) so that its first-frame costs are behind it.
-        first = renderer.render(world.state()).jpeg
-        for j in range(PRE_ROLL, 0, -1):
-            pipeline.step(-j * dt, first, start, now=-j * dt)
-        queue = FrameQueue(lat.frame_queue)
-        arrivals: list[tuple[float, FrameTiming, bytes, bool, tuple]] = []  # (arrival, timing, jpeg, on, truth pose)
-        busy: tuple | None = None                         # (timing, command, pose used, pose error, pose stamp)
-        unsent: list[tuple[FrameTiming, CommandMsg]] = []  # commands ready, not yet ticked out
-        effective: CommandMsg | None = None                # the command the bridge streams now
-        no_pose = False                                    # the last frame taken found no pose
-        pose_errors: list[float] = []
+        pose.start(link)
+        pipeline = _prepared_pipeline(config, scenario, controller, scene, start, dt)
         truth_history = PoseHistory()
-        link_lost = False
-        lost: list[str] = []
-
-        def begin(ft: FrameTiming, jpeg: bytes, truth_pose: tuple, t0: float):
-            """Take a frame at simulated time t0: the pose source's estimate for its capture time
-            (extrapolated from what it has received by t0; its newest pose if that is newer: the
-            sources never go backwards), then the pipeline; its command is ready after the
-            charged compute. None when the source has no pose (nothing is commanded).
-            The pose error is against the truth at the instant the estimate is for."""
-            nonlocal no_pose
-            ft.start = t0
-            wall, cpu = time.perf_counter(), time.process_time()
-            source.on_frame(ft.capture, jpeg)  # ArUco detects the marker on this frame; the others ignore it
-            used = source.pose_at(ft.capture)
-            pose_ms = (time.perf_counter() - wall) * 1e3
-            no_pose = used is None
-            if used is None:
-                ft.compute = 0.0
-                return None
-            pose = tuple(used.pose)
-            truth_pose = truth_history.at(used.stamp)
-            err = float(np.hypot(pose[0] - truth_pose[0], pose[1] - truth_pose[1]))
-            cmd = pipeline.step(ft.capture, jpeg, pose, now=t0, received=ft.arrival)
-            cmd.timings_ms["pose"] = pose_ms
-            cmd.timings_ms["total"] = cmd.timings_ms.get("total", 0.0) + pose_ms
-            charged = {"cpu": time.process_time() - cpu, "wall": time.perf_counter() - wall}
-            ft.compute = charged.get(lat.compute, lat.compute_budget_s)
-            ft.ready = t0 + ft.compute
-            return ft, cmd, pose, err, used.stamp, truth_pose
-
-        def finish(job) -> None:
-            ft, cmd, pose, err, pose_stamp, truth_pose = job
-            unsent.append((ft, cmd))
-            pose_errors.append(err)
-            if recorder is not None:
-                recorder.frame(ft.capture, None, pose, cmd, pipeline, at=ft.ready)
-                recorder.write_json("/pose/error", ft.ready, {
-                    "stamp": ft.capture, "source": source_name, "pose_used": list(pose), "pose_stamp": pose_stamp,
-                    "truth": list(truth_pose), "error_m": err,
-                    "yaw_error_rad": float(np.remainder(pose[2] - truth_pose[2] + np.pi, 2 * np.pi) - np.pi)},
-                    "go2_safety.PoseError")
-
-        def take(ft, jpeg, truth_pose, t0) -> None:
-            """Start frames at t0 until one is running or none is left."""
-            nonlocal busy
-            busy = begin(ft, jpeg, truth_pose, t0)
-            while busy is None and len(queue):
-                busy = begin(*queue.pop(), t0)
-
-        def run_events(t_end: float) -> None:
-            """Arrivals, starts and finished frames strictly before t_end (the next step boundary)."""
-            nonlocal busy
-            while True:
-                t_arr = arrivals[0][0] if arrivals else math.inf
-                t_done = busy[0].ready if busy is not None else math.inf
-                if min(t_arr, t_done) >= t_end:
-                    return
-                if t_done <= t_arr:  # the pipeline finishes a frame; it takes the next queued one
-                    job, busy = busy, None
-                    finish(job)
-                    if len(queue):
-                        take(*queue.pop(), job[0].ready)
-                    continue
-                t, ft, jpeg, on, truth_pose = arrivals.pop(0)
-                if not on:
-                    continue
-                if busy is None:
-                    take(ft, jpeg, truth_pose, t)
-                else:
-                    old = queue.push((ft, jpeg, truth_pose))
-                    if old is not None:
-                        old[0].dropped = True
-
+        processor = FrameProcessor(pose.source, pipeline, truth_history, lat)
+        loop = TrialLoop(scene, pipeline, link, sim, processor, recording, tlog, lat, dt, fault)
+        stepper = LinkStepper(lock, link, sim, clock, label)
         for i, (b, k, is_tick) in enumerate(timeline):
             b_next = timeline[i + 1][0] if i + 1 < len(timeline) else duration_s
             tr = sim.truth()
             truth_history.add(b, (tr.x, tr.y, tr.yaw))
             if k is not None:
-                world.set_robot_pose((tr.x, tr.y, tr.yaw), (tr.vx, tr.vy, tr.yaw_rate))
-                state = world.state() if k == 0 else world.step(b - world.t)
-                ctx = TrialContext(k, b, link, sim, pipeline)
-                if fault is not None:
-                    fault(ctx)
-                frame = renderer.render(state)
-                ft = FrameTiming(k, b, b + lat.camera_s)
-                timings.append(ft)
-                if ctx.camera_on:
-                    arrivals.append((ft.arrival, ft, frame.jpeg, True, (tr.x, tr.y, tr.yaw)))
-                    if recorder is not None:
-                        recorder.write_image(b, frame.jpeg)
-                ball = state.ball_position[:2]
-                truth = check_truth(b - scenario.release_time, (tr.x, tr.y, tr.yaw), ball, scenario.ball.radius,
-                                    L, W, scenario.safe_region)
-                eff = effective
-                status = eff.status if eff is not None else "no-command"
-                if no_pose:
-                    status = "no-pose"
-                tlog.append(t=b - scenario.release_time, robot=(tr.x, tr.y, tr.yaw), ball=ball,
-                            h=eff.h if eff is not None else float("nan"),
-                            command=eff.u if eff is not None else (0.0, 0.0), status=status,
-                            solve_ms=eff.timings_ms.get("planner", 0.0) if eff is not None else 0.0,
-                            latency_ms=0.0, truth=truth,
-                            pose_error=pose_errors[-1] if pose_errors else float("nan"))
-                t_rel = b - scenario.release_time
-                if any(abs(t_rel - ts) < 0.5 * dt for ts in FIG5_TIMES) and ctx.camera_on:
-                    p = pipeline.last_perception
-                    obstacle = None
-                    if p is not None and len(p.dynamic_layers):
-                        obstacle = np.any(np.stack([np.asarray(x, bool) for x in p.dynamic_layers]), axis=0)
-                    tlog.snapshots.append({
-                        "t": t_rel, "jpeg": frame.jpeg, "robot": (tr.x, tr.y, tr.yaw), "ball": tuple(ball),
-                        "h": None if pipeline.field is None else np.array(pipeline.field.slices[0]),
-                        "obstacle": obstacle})
-                if recorder is not None:
-                    recorder.write_json("/truth/ground_truth", b, _truth_record(b, tr, state, truth),
-                                        "go2_safety.GroundTruth")
-            run_events(b_next)
+                loop.capture(k, b, tr)
+            loop.frames.run_until(b_next)
             if is_tick:
-                for ft, cmd in [u for u in unsent if u[0].ready <= b + 1e-12]:
-                    link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=ft.ready)
-                    ft.sent, effective = b, cmd
-                    unsent.remove((ft, cmd))
-            reason = link.stop_reason
-            if reason is not None and reason.kind == "lost_peer" and not link_lost:
-                link_lost = True
-                log.warning("trial %s/%d: link lost at t = %.2f s: %s", controller, trial_seed, b, reason)
-            t_before = clock.now()
-            try:
-                lock.step(b_next - b, deliver=not link_lost)
-            except BridgeError as err:
-                # The wire broke mid-step: the robot keeps its last Move for its hold time, then stops
-                # by itself; the trial goes on without delivery so that this is observed and recorded.
-                link_lost = True
-                lost.append(f"{b:.3f}s link: {err}")
-                log.warning("trial %s/%d: %s", controller, trial_seed, err)
-                if clock.now() == t_before:
-                    clock.advance(b_next - b)
-                    sim.advance(b_next - b)
-            publish_mocap()
+                loop.tick(b)
+            stepper.step(b, b_next)
+            pose.publish()
         end = sim.truth()
-        faults = [f"{t:.3f}s {r.kind}: {r}" for t, r in link.faults] + lost
-        if recorder is not None:
-            for line in faults:
-                recorder.write_json("/bridge/faults", end.t, {"fault": line}, "go2_safety.BridgeFault")
-            for ev in list(link.events.events):  # every stop, re-arm, rejection, peer loss (simulated time)
-                recorder.write_json("/events", max(0.0, ev.t), ev.to_json(), "go2_safety.Event")
-    tlog.timings = [ft.as_dict() for ft in timings]
+        faults = [f"{t:.3f}s {r.kind}: {r}" for t, r in link.faults] + stepper.faults
+        recording.link_record(end.t, faults, link.events.events)
+    tlog.timings = [ft.as_dict() for ft in loop.timings]
     stopped = float(np.hypot(end.vx, end.vy)) < 0.05
-    return TrialResult(tlog, Path(mcap_path) if mcap_path is not None else None, faults, stopped, timings)
+    return TrialResult(tlog, Path(mcap_path) if mcap_path is not None else None, faults, stopped, loop.timings)
