@@ -9,12 +9,11 @@ import argparse
 import json
 import logging
 import signal
-import socket
 import time
 
 import numpy as np
 
-from go2_safety.cli_args import count, real
+from go2_safety.cli_args import count, print_result, real
 from go2_safety.config import Config, load_config
 from go2_safety.config.bridge import BridgeConfig
 
@@ -158,12 +157,6 @@ def _start_sim_pose(args: argparse.Namespace, sim):
         raise
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
     """Publish -> simulated-robot receive latency of Go2Link's Moves over loopback Zenoh.
 
@@ -174,8 +167,9 @@ def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
     from bridge.link import Go2Link
     from bridge.clock import wait_for
     from bridge.sim import SimGo2
+    from bridge.transport import loopback_endpoint
 
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = loopback_endpoint()
     cfg = BridgeConfig(connect=(ep,), rate_hz=rate_hz)
     received: dict[int, int] = {}
     with SimGo2(cfg, endpoint=ep) as sim, Go2Link(cfg) as link:
@@ -217,12 +211,13 @@ def bench_estop(presses: int = 20) -> dict:
 
     from bridge.clock import wait_for
     from bridge.link import Go2Link
+    from bridge.transport import free_port, loopback_endpoint
     from bridge.requests import Api
     from bridge.sim import SimGo2
     from go2_safety.config.bridge import EStopConfig
 
-    ep = f"tcp/127.0.0.1:{_free_port()}"
-    est = EStopConfig(enabled=True, interface="virtual", channel=f"bench-estop-{_free_port()}", action="damp")
+    ep = loopback_endpoint()
+    est = EStopConfig(enabled=True, interface="virtual", channel=f"bench-estop-{free_port()}", action="damp")
     cfg = BridgeConfig(connect=(ep,), estop=est, stale_s=1.0)
     frame = lambda pressed: can.Message(  # noqa: E731
         arbitration_id=est.arbitration_id, data=[int(pressed)] + [0] * 7, is_extended_id=False)
@@ -265,11 +260,7 @@ def _bench(args: argparse.Namespace) -> int:
     result = bench_latency(args.duration, args.rate)
     if args.estop_presses > 0:
         result.update(bench_estop(args.estop_presses))
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:>14}: {v}")
+    print_result(result, args.json, "{k:>14}: {v}")
     return 0
 
 
@@ -301,11 +292,7 @@ def _bench_faults(args: argparse.Namespace) -> int:
     from go2_safety.experiment.faultbench import bench_faults
 
     result = bench_faults(args.trials)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:>18}: {v}")
+    print_result(result, args.json, "{k:>18}: {v}")
     return 0
 
 

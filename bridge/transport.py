@@ -241,19 +241,31 @@ def open_session(zc: zenoh.Config) -> zenoh.Session:
 
 def command_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """Publisher for requests: REAL_TIME priority, DROP congestion control, express (no batching)."""
-    return session.declare_publisher(
-        key,
-        priority=zenoh.Priority.REAL_TIME,
-        congestion_control=zenoh.CongestionControl.DROP,
-        express=True,
-    )
+    return _express_publisher(session, key, zenoh.Priority.REAL_TIME)
 
 
 def state_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """Publisher for robot state: high priority, DROP, express (the newest sample matters)."""
+    return _express_publisher(session, key, zenoh.Priority.INTERACTIVE_HIGH)
+
+
+def _express_publisher(session: zenoh.Session, key: str, priority: zenoh.Priority) -> zenoh.Publisher:
+    """A publisher that drops rather than queues under congestion and sends at once (no batching)."""
     return session.declare_publisher(
         key,
-        priority=zenoh.Priority.INTERACTIVE_HIGH,
+        priority=priority,
         congestion_control=zenoh.CongestionControl.DROP,
         express=True,
     )
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (the OS picked it)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loopback_endpoint() -> str:
+    """A Zenoh endpoint ``tcp/127.0.0.1:<free port>`` (a trial's or a test's own link)."""
+    return f"tcp/127.0.0.1:{free_port()}"

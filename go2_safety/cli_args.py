@@ -10,10 +10,11 @@ that fills them (:func:`prepare_out_file`, :func:`prepare_out_dir`).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 from go2_safety.errors import InputError
@@ -118,3 +119,13 @@ def plot_suffixes() -> tuple[str, ...]:
     from matplotlib.backend_bases import FigureCanvasBase
 
     return tuple(sorted(f".{k}" for k in FigureCanvasBase.get_supported_filetypes()))
+
+
+def print_result(result: Mapping, as_json: bool, line: str = "{k}: {v}") -> None:
+    """Print a command's result: one JSON object (``--json``), else ``line`` formatted with each
+    key ``k`` and value ``v`` (e.g. ``"{k:>14}: {v}"``)."""
+    if as_json:
+        print(json.dumps(result))
+        return
+    for k, v in result.items():
+        print(line.format(k=k, v=v))

@@ -20,6 +20,7 @@ entropy-coded scan data itself cannot be told from image content and is not dete
 from __future__ import annotations
 
 import math
+import queue
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -99,6 +100,20 @@ class FrameSource(Protocol):
     def __iter__(self) -> Iterator[RawFrame]: ...
 
     def close(self) -> None: ...
+
+
+def put_newest(q: queue.Queue, item) -> None:
+    """Put ``item`` into a bounded queue, dropping its oldest items while it is full: the newest
+    frame matters (a live source's consumer that falls behind skips frames, never lags)."""
+    while True:
+        try:
+            q.put_nowait(item)
+            return
+        except queue.Full:
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                pass
 
 
 def jpeg_problem(data: bytes | memoryview) -> str:

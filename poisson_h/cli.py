@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 
 from pydantic import ValidationError
 
-from go2_safety.cli_args import count, plot_suffixes, prepare_out_file, real
+from go2_safety.cli_args import count, plot_suffixes, prepare_out_file, print_result, real
 from go2_safety.config._base import format_validation_error
 from go2_safety.config.arena import FootprintConfig
 from go2_safety.config.poisson import PoissonConfig
@@ -65,11 +64,7 @@ def _bench(args: argparse.Namespace) -> int:
     from poisson_h.bench import run_bench
 
     result = run_bench(repeats=args.repeats)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"{key}: {value}")
+    print_result(result, args.json)
     return 0
 
 

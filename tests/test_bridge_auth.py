@@ -16,8 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from _bridge_testkit import loopback, wait_until
-from bridge import Go2Link, ManualClock, SimGo2
+from _bridge_testkit import loopback, sim_and_link, wait_until
 from bridge.codec import RobotState, encode
 from bridge.idl import Request_, RequestHeader_, RequestIdentity_, RequestLease_, RequestPolicy_
 from bridge.plausibility import StateChecker
@@ -190,10 +189,7 @@ def test_state_checker_ranges_and_jumps():
 
 @pytest.mark.network
 def test_random_state_bytes_and_a_spoofed_pose_are_rejected_counted_and_never_reach_the_planner():
-    ep = loopback()
-    clock = ManualClock(0.0)
-    cfg = BridgeConfig(connect=(ep,))
-    with SimGo2(cfg, endpoint=ep, clock=clock) as sim, Go2Link(cfg, clock=clock) as link:
+    with sim_and_link() as (sim, link, _clock):
         assert wait_until(lambda: sim.advance(0.0) is not None and link.latest_state() is not None, 10.0)
         rng = random.Random(13)
         header = encode(link.latest_state().to_msg())[:4]
@@ -216,10 +212,7 @@ def test_random_state_bytes_and_a_spoofed_pose_are_rejected_counted_and_never_re
 
 @pytest.mark.network
 def test_string_and_boolean_moves_are_not_obeyed_by_the_simulated_robot():
-    ep = loopback()
-    clock = ManualClock(0.0)
-    cfg = BridgeConfig(connect=(ep,))
-    with SimGo2(cfg, endpoint=ep, clock=clock) as sim, Go2Link(cfg, clock=clock) as link:
+    with sim_and_link() as (sim, link, _clock):
         assert wait_until(lambda: link.peer_connected, 10.0)
         link._pub.put(encode(_move_request('{"x":"1.0","y":true}')))
         link._pub.put(encode(_move_request('{"x":"1.0","y":true,"z":0}')))

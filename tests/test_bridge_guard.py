@@ -11,7 +11,6 @@ cleared or a freeze ended. Now every fault stop latches until a re-arm.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import signal
@@ -23,56 +22,16 @@ from pathlib import Path
 
 import pytest
 
-from _bridge_testkit import loopback, wait_until
-from bridge import ManualClock, SimGo2
+from _bridge_testkit import sim_and_link, wait_until
+from bridge import SimGo2
 from bridge.codec import RobotState, encode
 from bridge.guard import Guard
 from bridge.guard_client import GuardClient
-from bridge.requests import Api, parse_move
-from go2_safety.config.bridge import BridgeConfig, GuardConfig
+from bridge.requests import Api
+from bridge.rig import ReceivedRequests, planner_probe, rig_config, robot_and_guard, stream_commands
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.network
-
-
-class _Seen:
-    """Requests the simulated robot received: (monotonic time [s], api id, Move tuple or None)."""
-
-    def __init__(self, sim: SimGo2) -> None:
-        self.items: list[tuple[float, int, tuple | None]] = []
-        self._lock = threading.Lock()
-        sim.add_listener(self._on)
-
-    def _on(self, req, _t) -> None:
-        api = req.header.identity.api_id
-        with self._lock:
-            self.items.append((time.monotonic(), api, parse_move(req) if api == Api.MOVE else None))
-
-    def after(self, t: float):
-        with self._lock:
-            return [it for it in self.items if it[0] > t]
-
-
-def _cfg(**kw) -> BridgeConfig:
-    ep, gep = loopback(), loopback()
-    return BridgeConfig(connect=(ep,), guard=GuardConfig(listen=(gep,), connect=(gep,)), **kw)
-
-
-@contextlib.contextmanager
-def _robot_and_guard(cfg: BridgeConfig):
-    with SimGo2(cfg, endpoint=cfg.connect[0]) as sim, Guard(cfg) as guard:
-        seen = _Seen(sim)
-        sim.start()
-        guard.start()
-        yield sim, guard, seen
-
-
-def _planner_process(cfg: BridgeConfig) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.Popen([sys.executable, "-m", "bridge.planner_probe", cfg.guard.connect[0], "0.4"],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert proc.stdout.readline().strip() == "armed", proc.stderr.read()
-    return proc
 
 
 def _stops_within(cfg, guard, seen, t_fault: float) -> float:
@@ -89,9 +48,9 @@ def _stops_within(cfg, guard, seen, t_fault: float) -> float:
 
 @pytest.mark.parametrize("how", ["kill", "freeze"])
 def test_killed_or_frozen_planner_process_is_stopped_by_the_guard_and_stays_stopped(how):
-    cfg = _cfg()
-    with _robot_and_guard(cfg) as (sim, guard, seen):
-        proc = _planner_process(cfg)
+    cfg = rig_config()
+    with robot_and_guard(cfg) as (sim, guard, seen):
+        proc = planner_probe(cfg)
         try:
             assert wait_until(lambda: guard.link.stop_reason is None and sim.truth().vx > 0.2, 30.0), \
                 guard.link.stop_reason
@@ -126,19 +85,8 @@ def test_killed_or_frozen_planner_process_is_stopped_by_the_guard_and_stays_stop
     assert stops, guard.events.events
 
 
-def _stream(client: GuardClient, stop: threading.Event, vx: float = 0.4) -> threading.Thread:
-    def run():
-        while not stop.is_set():
-            client.submit(vx, 0.0)
-            stop.wait(0.01)
-
-    th = threading.Thread(target=run, daemon=True)
-    th.start()
-    return th
-
-
 def test_lost_peer_that_returns_stays_stopped_until_rearm():
-    cfg = _cfg()
+    cfg = rig_config()
     stop = threading.Event()
     with Guard(cfg) as guard, GuardClient(cfg) as client:
         guard.start()
@@ -146,13 +94,13 @@ def test_lost_peer_that_returns_stays_stopped_until_rearm():
         try:
             assert wait_until(lambda: client.guard_connected and guard.link.peer_connected, 20.0)
             client.rearm()
-            _stream(client, stop)
+            stream_commands(client, stop)
             assert wait_until(lambda: guard.link.stop_reason is None, 20.0)
             sim.close()  # the robot's Zenoh peer goes away
             assert wait_until(lambda: guard.link.stop_reason is not None, 10.0)
             assert guard.link.stop_reason.kind == "lost_peer"
             sim = SimGo2(cfg, endpoint=cfg.connect[0]).start()  # ... and comes back
-            seen = _Seen(sim)
+            seen = ReceivedRequests(sim)
             assert wait_until(lambda: guard.link.peer_connected and len(seen.after(0.0)) > 20, 30.0)
             assert guard.link.stop_reason.kind == "lost_peer"  # latched: the commands keep coming, no motion
             assert all(it[2] in (None, (0.0, 0.0, 0.0)) for it in seen.after(0.0))
@@ -168,12 +116,9 @@ def test_lost_peer_that_returns_stays_stopped_until_rearm():
 
 
 def test_nan_state_that_clears_stays_stopped_until_rearm():
-    from bridge import Go2Link, Lockstep
+    from bridge import Lockstep
 
-    ep = loopback()
-    clock = ManualClock(0.0)
-    cfg = BridgeConfig(connect=(ep,))
-    with SimGo2(cfg, endpoint=ep, clock=clock) as sim, Go2Link(cfg, clock=clock) as link:
+    with sim_and_link() as (sim, link, clock):
         loop = Lockstep(link, sim, clock)
         loop.wait_connected()
         for _ in range(5):
@@ -196,10 +141,7 @@ def test_nan_state_that_clears_stays_stopped_until_rearm():
 def test_simulator_links_may_auto_rearm_but_the_guard_process_never_does():
     from bridge import Go2Link, Lockstep
 
-    ep = loopback()
-    clock = ManualClock(0.0)
-    cfg = BridgeConfig(connect=(ep,), sim={"auto_rearm": True})
-    with SimGo2(cfg, endpoint=ep, clock=clock) as sim, Go2Link(cfg, clock=clock, simulator=True) as link:
+    with sim_and_link({"simulator": True}, sim={"auto_rearm": True}) as (sim, link, clock):
         loop = Lockstep(link, sim, clock)
         loop.wait_connected()
         link.submit(0.3, 0.0, clock.now())
@@ -210,13 +152,14 @@ def test_simulator_links_may_auto_rearm_but_the_guard_process_never_does():
         link.submit(0.3, 0.0, clock.now())
         loop.step(0.01)
         assert link.stop_reason is None  # resumed by itself: configurable for the simulator only
+        cfg = link.config
     with Go2Link(cfg, clock=clock) as real:  # not a simulator link: auto_rearm is ignored
         assert real.latching
 
 
 def test_sim_go2_with_an_in_process_guard_serves_a_planner(tmp_path):
     """`go2-safety sim-go2 --guard`: the operator's dry-run robot; a planner re-arms it and streams."""
-    cfg = _cfg()
+    cfg = rig_config()
     cfg_file = tmp_path / "dry.yaml"
     cfg_file.write_text(f"bridge:\n  connect: [\"{cfg.connect[0]}\"]\n"
                         f"  guard: {{listen: [\"{cfg.guard.listen[0]}\"], connect: [\"{cfg.guard.connect[0]}\"]}}\n")
@@ -228,7 +171,7 @@ def test_sim_go2_with_an_in_process_guard_serves_a_planner(tmp_path):
             assert wait_until(lambda: client.guard_connected and client.latest_state() is not None, 60.0)
             assert client.stop_reason.kind == "disarmed"
             client.rearm()
-            _stream(client, stop, vx=0.3)
+            stream_commands(client, stop, vx=0.3)
             assert wait_until(lambda: client.stop_reason is None and client.latest_state().vx > 0.1, 20.0)
             stop.set()
             assert wait_until(lambda: client.stop_reason is not None and client.stop_reason.kind == "stale_command",

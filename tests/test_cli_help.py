@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
-
 import pytest
 
-from go2_safety.cli import build_parser, main
+from go2_safety.cli import build_parser, iter_parsers, main
 
 #: Commands the README and the issues name; a module that stops registering them fails here.
 EXPECTED = {
@@ -17,18 +15,7 @@ EXPECTED = {
     "node planner", "bench pipeline", "calibrate-robot",
 }
 
-
-def _commands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
-    out = []
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for name, sub in action.choices.items():
-                has_sub = any(isinstance(a, argparse._SubParsersAction) for a in sub._actions)
-                out.extend(_commands(sub, prefix + (name,)) if has_sub else [prefix + (name,)])
-    return out
-
-
-ALL = _commands(build_parser())
+ALL = [path for path, _ in iter_parsers(build_parser())]
 
 
 def test_expected_commands_are_registered():

@@ -20,23 +20,14 @@ import cv2
 import numpy as np
 import pytest
 
-from go2_safety.cli import build_parser, main
+from go2_safety.cli import build_parser, iter_parsers, main
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 RECORDING = ROOT / "data" / "recordings" / "dodgeball_seed0.mcap"
 CASE_TIMEOUT_S = int(os.environ.get("GO2_HOSTILE_CASE_TIMEOUT_S", "20"))  # per case; a hang fails the case
 
 
-def _leaves(parser, path=()):
-    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-    if not subs:
-        yield path, parser
-        return
-    for name, sub in subs[0].choices.items():
-        yield from _leaves(sub, (*path, name))
-
-
-COMMANDS = dict(_leaves(build_parser()))
+COMMANDS = dict(iter_parsers(build_parser()))
 FLAGS = (argparse._StoreTrueAction, argparse._HelpAction, argparse._VersionAction, argparse._CountAction)
 #: Free-text arguments: hostile values of their own, or None (any text is valid: a filter, a key prefix, a URI
 #: whose consumer reports a bad one itself, an endpoint checked by the bridge's own tests).

@@ -15,7 +15,6 @@ Go2 on loopback Zenoh, with the shipped recording's frames as the camera.
 
 from __future__ import annotations
 
-import contextlib
 import http.server
 import json
 import os
@@ -27,10 +26,10 @@ import pytest
 import zenoh
 
 from _bridge_testkit import loopback, peer_config, wait_until
-from bridge import SimGo2
 from bridge.guard import Guard
-from bridge.requests import Api, parse_move
+from bridge.rig import streamed_moves
 from go2_safety.config import load_config
+from go2_safety.experiment.faultbench import robot_guard_and_motive
 from go2_safety.experiment.live import run_live
 from go2_safety.experiment.replay import replay_config
 from go2_safety.recording import Recorder, RecordingReader
@@ -80,39 +79,6 @@ def _config(base, tmp_path, camera: dict, listen: tuple = ()):
     )
 
 
-class _Seen:
-    def __init__(self, sim: SimGo2) -> None:
-        self.items: list[tuple[float, int, tuple | None]] = []
-        self._lock = threading.Lock()
-        sim.add_listener(self._on)
-
-    def _on(self, req, _t) -> None:
-        api = req.header.identity.api_id
-        with self._lock:
-            self.items.append((time.monotonic(), api, parse_move(req) if api == Api.MOVE else None))
-
-    def after(self, t: float):
-        with self._lock:
-            return [it for it in self.items if it[0] > t]
-
-
-@contextlib.contextmanager
-def _robot(cfg):
-    """The simulated Go2, the guard beside it and a simulated Motive serving the arena pose;
-    yields (sim, guard, seen requests, the config pointing at that Motive)."""
-    from go2_safety.pose.natnet_server import SimMotive
-
-    with SimGo2(cfg.bridge, endpoint=cfg.bridge.connect[0]) as sim, \
-            Guard(cfg.bridge, robot_listen=(), robot_connect=cfg.bridge.connect) as guard, \
-            SimMotive(cfg.pose.natnet.replace(command_port=0), cfg.pose.sim) as motive:
-        seen = _Seen(sim)
-        sim.start()
-        guard.start()
-        motive.start(lambda: (lambda tr: (tr.x, tr.y, tr.yaw))(sim.truth()), sim.clock)
-        yield sim, guard, seen, cfg.replace(pose=cfg.pose.replace(
-            source="natnet", natnet=motive.client_config()))
-
-
 def _run_in_thread(cfg, duration_s: float, **kw) -> tuple[threading.Thread, dict]:
     result: dict = {}
 
@@ -132,22 +98,8 @@ def _assert_camera_stop(cfg, guard, seen, t_dead: float) -> float:
     from which on every Move is zero, after the camera's death [s]."""
     assert wait_until(lambda: guard.link.latched is not None and "camera lost" in str(guard.link.latched), 10.0), \
         guard.link.stop_reason
-    def still():
-        moves = [it for it in seen.after(t_dead) if it[1] == Api.MOVE]
-        moving = [i for i, it in enumerate(moves) if it[2] != (0.0, 0.0, 0.0)]
-        first = moving[-1] + 1 if moving else 0
-        return moves[first][0] if first < len(moves) else None
-
-    assert wait_until(lambda: still() is not None, 10.0), "no Move(0,0,0) after the camera died"
-    return still() - t_dead
-
-
-def _streamed_moves(guard, seen) -> int:
-    """Moves the robot received since the guard last resumed streaming (0 while stopped)."""
-    resumes = guard.events.of_kind("resume")
-    if guard.link.stop_reason is not None or not resumes:
-        return 0
-    return sum(it[1] == Api.MOVE for it in seen.after(resumes[-1].t))
+    assert wait_until(lambda: seen.still_since(t_dead) is not None, 10.0), "no Move(0,0,0) after the camera died"
+    return seen.still_since(t_dead) - t_dead
 
 
 def _events(tmp_path) -> list[dict]:
@@ -160,7 +112,7 @@ def _events(tmp_path) -> list[dict]:
 def test_dead_zenoh_camera_on_another_clock_stops_the_robot_within_stale_s(base_config, frames, tmp_path):
     cam_ep = loopback()
     cfg = _config(base_config, tmp_path, {"source": "zenoh", "uri": "lab/camera"}, listen=(cam_ep,))
-    with _robot(cfg) as (sim, guard, seen, cfg):
+    with robot_guard_and_motive(cfg) as (sim, guard, seen, cfg):
         th, result = _run_in_thread(cfg, duration_s=N_FRAMES / 60 + 3.0)
         pub_session = zenoh.open(peer_config(connect=(cam_ep,)))
         try:
@@ -171,14 +123,14 @@ def test_dead_zenoh_camera_on_another_clock_stops_the_robot_within_stale_s(base_
             period = 1.0 / 60
             t_next = time.monotonic()
             k, t_dead = 0, None
-            while (k < N_FRAMES or _streamed_moves(guard, seen) < 100) and k < 3000:  # >= 1 s of streaming
+            while (k < N_FRAMES or streamed_moves(guard, seen) < 100) and k < 3000:  # >= 1 s of streaming
                 jpeg = frames[k % len(frames)]
                 pub.put(encode_compressed_image(time.time() + 1000.0, jpeg))  # the camera host's clock: 1000 s off
                 t_dead = time.monotonic()
                 k += 1
                 t_next += period
                 time.sleep(max(0.0, t_next - time.monotonic()))
-            assert _streamed_moves(guard, seen) >= 100, guard.link.stop_reason
+            assert streamed_moves(guard, seen) >= 100, guard.link.stop_reason
         finally:
             pub_session.close()  # the camera dies
         delay = _assert_camera_stop(cfg, guard, seen, t_dead)
@@ -238,9 +190,9 @@ def test_dead_opencv_stream_stops_the_robot_within_stale_s(base_config, frames, 
     server = _MjpegServer(frames)
     cfg = _config(base_config, tmp_path, {"source": "opencv", "uri": server.url})
     try:
-        with _robot(cfg) as (sim, guard, seen, cfg):
+        with robot_guard_and_motive(cfg) as (sim, guard, seen, cfg):
             th, result = _run_in_thread(cfg, duration_s=60.0)
-            assert wait_until(lambda: _streamed_moves(guard, seen) >= 100 or not th.is_alive(), 60.0), result
+            assert wait_until(lambda: streamed_moves(guard, seen) >= 100 or not th.is_alive(), 60.0), result
             server.die.set()  # the camera dies
             assert wait_until(lambda: guard.link.latched is not None and "camera lost" in str(guard.link.latched), 30.0)
             t_dead = server.t_dead
@@ -270,7 +222,7 @@ def test_stalled_mcap_replay_stops_the_robot_then_enter_rearms(base_config, fram
     monkeypatch.setattr(McapSource, "__iter__", spy)
     cfg = _config(base_config, tmp_path / "out", {"source": "mcap", "uri": str(gap)})
     r_fd, w_fd = os.pipe()
-    with os.fdopen(r_fd, "r") as rearm_in, os.fdopen(w_fd, "w") as enter, _robot(cfg) as (sim, guard, seen, cfg):
+    with os.fdopen(r_fd, "r") as rearm_in, os.fdopen(w_fd, "w") as enter, robot_guard_and_motive(cfg) as (sim, guard, seen, cfg):
         th, result = _run_in_thread(cfg, duration_s=30.0, rearm_input=rearm_in)
         assert wait_until(lambda: guard.link.latched is not None and "camera lost" in str(guard.link.latched), 30.0)
         assert len(yielded) == N_FRAMES  # lost during the gap

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import subprocess
 import sys
 import threading
@@ -18,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from _bridge_testkit import free_port
 from _foxglove_images import assert_images_open_in_foxglove, check_image
 from _foxglove_ws_client import connect_when_up
 
@@ -31,12 +32,6 @@ SHIPPED = ROOT / "data" / "recordings" / "dodgeball_seed0.mcap"
 pytestmark = pytest.mark.network
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _grid_values(g) -> np.ndarray:
     """A single-field float32/uint8 foxglove.Grid -> (rows, cols) array, row 0 at the grid origin (spec layout)."""
     (f,) = g.fields
@@ -47,7 +42,7 @@ def _grid_values(g) -> np.ndarray:
 
 
 def test_live_replay_streams_decodable_images_a_grid_and_a_pose(tmp_path):
-    port = _free_port()
+    port = free_port()
     out = tmp_path / "annotated.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-m", "go2_safety", "-q", "replay", str(SHIPPED), "--realtime", "--foxglove",
@@ -195,7 +190,7 @@ def test_port_in_use_is_a_clear_error_and_cli_exit_2(tmp_path):
 
 
 def test_sim_go2_streams_the_simulated_robot(tmp_path):
-    port, zport = _free_port(), _free_port()
+    port, zport = free_port(), free_port()
     proc = subprocess.Popen([sys.executable, "-m", "go2_safety", "-q", "sim-go2", "--listen", f"tcp/127.0.0.1:{zport}",
                              "--duration", "120", "--foxglove", f"127.0.0.1:{port}"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-import socket
+import queue
 import time
 
 import cv2
 import numpy as np
 import pytest
 
-from perception.frames import FrameMonitor, FrameStatus, jpeg_problem
+from _bridge_testkit import free_port
+from perception.frames import FrameMonitor, FrameStatus, jpeg_problem, put_newest
 
 W, H, FPS = 64, 48, 60.0
 
@@ -129,12 +130,6 @@ def test_opencv_source_names_a_bad_uri(tmp_path):
         OpenCVSource(str(tmp_path / "missing.avi"))
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.network
 def test_zenoh_source_receives_compressed_images_and_reports_bad_ones():
     import zenoh
@@ -142,7 +137,7 @@ def test_zenoh_source_receives_compressed_images_and_reports_bad_ones():
     from _bridge_testkit import peer_config
     from perception.sources.zenoh import ZenohSource, encode_compressed_image
 
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     sub_session = zenoh.open(peer_config(listen=(ep,)))
     pub_session = zenoh.open(peer_config(connect=(ep,)))
     src = ZenohSource("test/camera", session=sub_session, timeout_s=0.05, queue_size=16)
@@ -184,3 +179,10 @@ def test_zenoh_source_receives_compressed_images_and_reports_bad_ones():
 
 def _kw(raw):
     return {"stamp": raw.stamp, "payload": raw.payload, "received": raw.received}
+
+
+def test_a_full_frame_queue_keeps_the_newest():
+    q: queue.Queue = queue.Queue(maxsize=2)
+    for k in range(5):
+        put_newest(q, k)
+    assert [q.get_nowait(), q.get_nowait()] == [3, 4] and q.empty()

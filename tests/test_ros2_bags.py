@@ -61,16 +61,22 @@ def _msgs(ts, ros1: bool):
     return sorted(out, key=lambda r: r[0])
 
 
+def _write_bag(w, ts, ros1: bool) -> None:
+    """The frames and poses of _msgs into an open rosbags writer, one connection per topic."""
+    conns = {}
+    serialize = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+    for ns, topic, typ, msg in _msgs(ts, ros1=ros1):
+        if topic not in conns:
+            conns[topic] = w.add_connection(topic, typ, typestore=ts)
+        w.write(conns[topic], ns, serialize(msg, typ))
+
+
 def write_rosbag2(path: Path, storage: str) -> Path:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as w:
-        conns = {}
-        for ns, topic, typ, msg in _msgs(TS2, ros1=False):
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, typ, typestore=TS2)
-            w.write(conns[topic], ns, TS2.serialize_cdr(msg, typ))
+        _write_bag(w, TS2, ros1=False)
     return path
 
 
@@ -78,11 +84,7 @@ def write_rosbag1(path: Path) -> Path:
     from rosbags.rosbag1 import Writer
 
     with Writer(path) as w:
-        conns = {}
-        for ns, topic, typ, msg in _msgs(TS1, ros1=True):
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, typ, typestore=TS1)
-            w.write(conns[topic], ns, TS1.serialize_ros1(msg, typ))
+        _write_bag(w, TS1, ros1=True)
     return path
 
 

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
 from go2_safety.config.safe_yaml import read_yaml
 from go2_safety.errors import ConfigError
 
-__all__ = ["NonNegFloat", "PositiveFloat", "Section", "Vec2", "format_validation_error", "read_yaml", "validate_mapping"]
+__all__ = ["NonNegFloat", "PositiveFloat", "Region", "Section", "Vec2", "format_validation_error", "read_yaml",
+           "validate_mapping"]
 
 
 S = TypeVar("S", bound="Section")
@@ -48,6 +49,23 @@ class Section(BaseModel):
 PositiveFloat = Annotated[float, Field(gt=0.0)]
 NonNegFloat = Annotated[float, Field(ge=0.0)]
 Vec2 = tuple[float, float]
+
+
+def _check_region(region: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    xmin, ymin, xmax, ymax = region
+    if not (xmin < xmax and ymin < ymax):
+        raise ValueError("must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax")
+    return region
+
+
+#: An axis-aligned rectangle (xmin, ymin, xmax, ymax) [m], non-empty.
+Region = Annotated[tuple[float, float, float, float], AfterValidator(_check_region)]
+
+
+def in_region(point: Vec2, region: Region) -> bool:
+    """Whether ``point`` (x, y) [m] lies strictly inside ``region``."""
+    xmin, ymin, xmax, ymax = region
+    return xmin < point[0] < xmax and ymin < point[1] < ymax
 
 
 def format_validation_error(err: ValidationError, source: str = "config") -> ConfigError:

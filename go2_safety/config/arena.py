@@ -6,7 +6,7 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from go2_safety.config._base import PositiveFloat, Section, Vec2
+from go2_safety.config._base import PositiveFloat, Region, Section, Vec2, in_region
 
 #: Most cells on a side of the arena grid [-] (each of the 11 h slices is solved on it).
 MAX_GRID_CELLS = 2048
@@ -26,7 +26,7 @@ class ArenaConfig(Section):
     origin: tuple[Coord, Coord] = Field((0.0, 0.0), description="world position of the grid's lower-left corner [m]")
     size: tuple[Extent, Extent] = Field((3.6, 3.6), description="grid extent (x, y), each <= 100 m [m]")
     resolution: float = Field(0.03, ge=1e-3, le=1.0, description="cell edge length (1 mm - 1 m) [m/cell]")
-    safe_region: tuple[float, float, float, float] = Field(
+    safe_region: Region = Field(
         (0.05, 0.05, 3.55, 3.55),
         description="rectangular safe region (xmin, ymin, xmax, ymax) bounded by the walls [m]",
     )
@@ -35,13 +35,10 @@ class ArenaConfig(Section):
     @model_validator(mode="after")
     def _check(self) -> "ArenaConfig":
         xmin, ymin, xmax, ymax = self.safe_region
-        if not (xmin < xmax and ymin < ymax):
-            raise ValueError("safe_region must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax")
         ox, oy = self.origin
         if xmin < ox or ymin < oy or xmax > ox + self.size[0] or ymax > oy + self.size[1]:
             raise ValueError("safe_region must lie inside the grid (origin .. origin + size)")
-        gx, gy = self.goal
-        if not (xmin < gx < xmax and ymin < gy < ymax):
+        if not in_region(self.goal, self.safe_region):
             raise ValueError("goal must lie inside safe_region")
         if min(self.size) / self.resolution < 8:
             raise ValueError("grid must be at least 8 cells on a side: lower resolution or enlarge size")

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, real, seed
+from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, print_result, real, seed
 from go2_safety.config import Config, load_config
 from go2_safety.errors import InputError
 from go2_safety.config.pose import POSE_SOURCES
@@ -129,11 +129,7 @@ def _replay(args: argparse.Namespace) -> int:
                              progress=lambda t: bar.update(1), live=live)
     finally:
         bar.close()
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        for k, v in summary.items():
-            print(f"{k:>22}: {v}")
+    print_result(summary, args.json, "{k:>22}: {v}")
     return 0
 
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import logging
 import math
-import socket
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -42,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.transport import loopback_endpoint
 from go2_safety.config import Config
 from go2_safety.config.latency import LatencyConfig
 from go2_safety.errors import BridgeError
@@ -57,13 +57,6 @@ from go2_safety.scene.renderer import RenderedFrame, RobotMarker
 from perception.simscene import configure_for_scenario
 
 log = logging.getLogger(__name__)
-
-
-def loopback_endpoint() -> str:
-    """A free TCP endpoint on 127.0.0.1 for one trial's Zenoh link."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 @dataclass

@@ -22,75 +22,36 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from bridge.clock import wait_for
-from bridge.requests import Api, parse_move
+from bridge.guard import Guard
+from bridge.requests import Api
+from bridge.rig import ReceivedRequests, planner_probe, rig_config, robot_and_guard, stream_commands, streamed_moves
+from bridge.sim import SimGo2
+from bridge.transport import loopback_endpoint
+from go2_safety.config import Config
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "data" / "recordings" / "dodgeball_seed0.mcap"
 
 
-def _free_ep() -> str:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-class _Seen:
-    """Requests the simulated robot received: (monotonic [s], api id, Move tuple or None)."""
-
-    def __init__(self, sim) -> None:
-        self.items: list = []
-        self._lock = threading.Lock()
-        sim.add_listener(self._on)
-
-    def _on(self, req, _t) -> None:
-        api = req.header.identity.api_id
-        with self._lock:
-            self.items.append((time.monotonic(), api, parse_move(req) if api == Api.MOVE else None))
-
-    def after(self, t: float) -> list:
-        with self._lock:
-            return [it for it in self.items if it[0] > t]
-
-    def still_since(self, t: float) -> float | None:
-        """Receipt time of the Move(0,0,0) after t from which on every Move is zero (None: none yet)."""
-        moves = [it for it in self.after(t) if it[1] == Api.MOVE]
-        moving = [i for i, it in enumerate(moves) if it[2] != (0.0, 0.0, 0.0)]
-        first = moving[-1] + 1 if moving else 0
-        return moves[first][0] if first < len(moves) else None
-
-    def first(self, t: float, api: int) -> float | None:
-        return next((it[0] for it in self.after(t) if it[1] == api), None)
-
-
-def _bridge(**kw):
-    from go2_safety.config.bridge import BridgeConfig, GuardConfig
-
-    gep = _free_ep()
-    return BridgeConfig(connect=(_free_ep(),), guard=GuardConfig(listen=(gep,), connect=(gep,)), **kw)
-
-
 @contextlib.contextmanager
-def _robot(bcfg, **guard_kw):
-    from bridge.guard import Guard
-    from bridge.sim import SimGo2
+def robot_guard_and_motive(cfg: Config) -> Iterator[tuple[SimGo2, Guard, ReceivedRequests, Config]]:
+    """The rig (:func:`bridge.rig.robot_and_guard` on ``cfg.bridge``) and a simulated Motive
+    serving the robot's true arena pose; yields (sim, guard, received requests, ``cfg`` with
+    its pose source pointed at that Motive)."""
+    from go2_safety.pose.natnet_server import SimMotive
 
-    with SimGo2(bcfg, endpoint=bcfg.connect[0]) as sim, \
-            Guard(bcfg, robot_listen=(), robot_connect=bcfg.connect, **guard_kw) as guard:
-        seen = _Seen(sim)
-        sim.start()
-        guard.start()
-        yield sim, guard, seen
+    with robot_and_guard(cfg.bridge) as (sim, guard, seen), \
+            SimMotive(cfg.pose.natnet.replace(command_port=0), cfg.pose.sim) as motive:
+        motive.start(lambda: (lambda tr: (tr.x, tr.y, tr.yaw))(sim.truth()), sim.clock)
+        yield sim, guard, seen, cfg.replace(pose=cfg.pose.replace(source="natnet", natnet=motive.client_config()))
 
 
 def _stats(values: list[float]) -> dict:
@@ -99,18 +60,11 @@ def _stats(values: list[float]) -> dict:
             "max_ms": round(float(v.max()), 1) if v.size else None}
 
 
-def _streaming(guard, seen, n: int) -> bool:
-    resumes = guard.events.of_kind("resume")
-    return (guard.link.stop_reason is None and bool(resumes)
-            and sum(it[1] == Api.MOVE for it in seen.after(resumes[-1].t)) >= n)
-
-
 def bench_dead_camera(trials: int = 3, skipped: list[str] | None = None) -> list[float]:
     from go2_safety.config import load_config
     from go2_safety.experiment.live import run_live
     from go2_safety.experiment.pipeline import Pipeline
     from go2_safety.experiment.replay import replay_config
-    from go2_safety.pose.natnet_server import SimMotive
     from go2_safety.recording import RecordingReader
     from perception.sources.mcap import McapSource
     from bridge.transport import session_config
@@ -130,15 +84,11 @@ def bench_dead_camera(trials: int = 3, skipped: list[str] | None = None) -> list
     for _ in range(3 * trials):  # a trial that stopped before the camera died (an overloaded host) is retried
         if len(out) == trials:
             break
-        cam_ep = _free_ep()
-        bcfg = _bridge().replace(listen=(cam_ep,))
+        cam_ep = loopback_endpoint()
+        bcfg = rig_config().replace(listen=(cam_ep,))
         cfg = base.replace(bridge=bcfg, camera=base.camera.replace(
             source="zenoh", uri="lab/camera"), recording=base.recording.replace(enabled=False))
-        with _robot(bcfg) as (sim, guard, seen), \
-                SimMotive(cfg.pose.natnet.replace(command_port=0), cfg.pose.sim) as motive:
-            motive.start(lambda: (lambda tr: (tr.x, tr.y, tr.yaw))(sim.truth()), sim.clock)
-            cfg = cfg.replace(pose=cfg.pose.replace(source="natnet",
-                                                    natnet=motive.client_config()))
+        with robot_guard_and_motive(cfg) as (sim, guard, seen, cfg):
             th = threading.Thread(target=run_live, args=(cfg,), kwargs={"assume_yes": True, "duration_s": 30.0},
                                   daemon=True)
             th.start()
@@ -147,13 +97,13 @@ def bench_dead_camera(trials: int = 3, skipped: list[str] | None = None) -> list
                 pub = pub_session.declare_publisher("lab/camera")
                 wait_for(lambda: pub.matching_status.matching, 30.0)
                 t_next, k, t_dead = time.monotonic(), 0, None
-                while (k < 90 or not _streaming(guard, seen, 100)) and k < 900 and th.is_alive():
+                while (k < 90 or streamed_moves(guard, seen) < 100) and k < 900 and th.is_alive():
                     pub.put(encode_compressed_image(time.time() + 1000.0, frames[k % len(frames)]))
                     t_dead = time.monotonic()
                     k += 1
                     t_next += 1 / 60
                     time.sleep(max(0.0, t_next - time.monotonic()))
-                streaming = _streaming(guard, seen, 100)  # else the trial stopped before (e.g. an overloaded host)
+                streaming = streamed_moves(guard, seen) >= 100  # else the trial stopped before (e.g. an overloaded host)
             if streaming and wait_for(lambda: guard.link.latched is not None, 10.0) \
                     and seen.still_since(t_dead) is not None:
                 out.append(seen.still_since(t_dead) - t_dead)
@@ -164,24 +114,14 @@ def bench_dead_camera(trials: int = 3, skipped: list[str] | None = None) -> list
     return out
 
 
-def _probe(bcfg) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.Popen([sys.executable, "-m", "bridge.planner_probe", bcfg.guard.connect[0], "0.4"],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    if proc.stdout.readline().strip() != "armed":
-        proc.kill()
-        raise RuntimeError("bench faults: the planner probe did not arm the guard")
-    return proc
-
-
 def bench_planner(trials: int = 5, sig: int = signal.SIGKILL) -> list[float]:
     out = []
     for _ in range(trials):
-        bcfg = _bridge()
-        with _robot(bcfg) as (sim, guard, seen):
-            proc = _probe(bcfg)
+        bcfg = rig_config()
+        with robot_and_guard(bcfg) as (sim, guard, seen):
+            proc = planner_probe(bcfg)
             try:
-                if not wait_for(lambda: _streaming(guard, seen, 100), 30.0):
+                if not wait_for(lambda: streamed_moves(guard, seen) >= 100, 30.0):
                     continue
                 t0 = time.monotonic()
                 os.kill(proc.pid, sig)
@@ -195,36 +135,39 @@ def bench_planner(trials: int = 5, sig: int = signal.SIGKILL) -> list[float]:
     return out
 
 
+@contextlib.contextmanager
+def _streaming_client(client, guard, seen) -> Iterator[bool]:
+    """Re-arm through ``client`` and stream 0.4 m/s through it; yields whether the robot is then
+    being streamed to (100 Moves since the guard resumed, within 20 s); the stream stops on exit."""
+    if not wait_for(lambda: client.guard_connected, 20.0):
+        yield False
+        return
+    client.rearm("bench")
+    stop = threading.Event()
+    stream_commands(client, stop, 0.4)
+    try:
+        yield wait_for(lambda: streamed_moves(guard, seen) >= 100, 20.0)
+    finally:
+        stop.set()
+
+
 def bench_lost_planner_link(trials: int = 3) -> list[float]:
     from bridge.faultproxy import TcpProxy
     from bridge.guard_client import GuardClient
 
     out = []
     for _ in range(trials):
-        bcfg = _bridge()
-        with _robot(bcfg) as (sim, guard, seen):
+        bcfg = rig_config()
+        with robot_and_guard(bcfg) as (sim, guard, seen):
             proxy = TcpProxy(int(bcfg.guard.listen[0].rsplit(":", 1)[1]))
-            stop = threading.Event()
-            with GuardClient(bcfg, connect=(f"tcp/127.0.0.1:{proxy.port}",)) as client:
-                if not wait_for(lambda: client.guard_connected, 20.0):
+            with GuardClient(bcfg, connect=(f"tcp/127.0.0.1:{proxy.port}",)) as client, \
+                    _streaming_client(client, guard, seen) as streaming:
+                if not streaming:
                     continue
-                client.rearm("bench")
-
-                def stream():
-                    while not stop.is_set():
-                        client.submit(0.4, 0.0)
-                        stop.wait(0.01)
-
-                threading.Thread(target=stream, daemon=True).start()
-                try:
-                    if not wait_for(lambda: _streaming(guard, seen, 100), 20.0):
-                        continue
-                    t0 = time.monotonic()
-                    proxy.drop()
-                    if wait_for(lambda: guard.link.stop_reason is not None and seen.first(t0, Api.STOP_MOVE), 5.0):
-                        out.append(seen.still_since(t0) - t0)
-                finally:
-                    stop.set()
+                t0 = time.monotonic()
+                proxy.drop()
+                if wait_for(lambda: guard.link.stop_reason is not None and seen.first(t0, Api.STOP_MOVE), 5.0):
+                    out.append(seen.still_since(t0) - t0)
     return out
 
 
@@ -233,29 +176,16 @@ def bench_lost_robot_peer(trials: int = 3) -> list[float]:
 
     out = []
     for _ in range(trials):
-        bcfg = _bridge()
-        stop = threading.Event()
-        with _robot(bcfg) as (sim, guard, seen), GuardClient(bcfg) as client:
-            if not wait_for(lambda: client.guard_connected, 20.0):
+        bcfg = rig_config()
+        with robot_and_guard(bcfg) as (sim, guard, seen), GuardClient(bcfg) as client, \
+                _streaming_client(client, guard, seen) as streaming:
+            if not streaming:
                 continue
-            client.rearm("bench")
-
-            def stream():
-                while not stop.is_set():
-                    client.submit(0.4, 0.0)
-                    stop.wait(0.01)
-
-            threading.Thread(target=stream, daemon=True).start()
-            try:
-                if not wait_for(lambda: _streaming(guard, seen, 100), 20.0):
-                    continue
-                t0 = time.monotonic()
-                sim.close()
-                if wait_for(lambda: any(e.reason == "lost_peer" and e.t > t0 for e in guard.events.of_kind("stop")), 5.0):
-                    ev = next(e for e in guard.events.of_kind("stop") if e.reason == "lost_peer" and e.t > t0)
-                    out.append(ev.t - t0)
-            finally:
-                stop.set()
+            t0 = time.monotonic()
+            sim.close()
+            if wait_for(lambda: any(e.reason == "lost_peer" and e.t > t0 for e in guard.events.of_kind("stop")), 5.0):
+                ev = next(e for e in guard.events.of_kind("stop") if e.reason == "lost_peer" and e.t > t0)
+                out.append(ev.t - t0)
     return out
 
 
@@ -266,7 +196,7 @@ def bench_estop(presses: int = 10) -> list[float]:
     from go2_safety.config.bridge import EStopConfig
 
     est = EStopConfig(enabled=True, interface="virtual", channel=f"bench-faults-{os.getpid()}", action="damp")
-    bcfg = _bridge(estop=est)
+    bcfg = rig_config(estop=est)
     frame = lambda pressed: can.Message(  # noqa: E731
         arbitration_id=est.arbitration_id, data=[int(pressed)] + [0] * 7, is_extended_id=False)
     out = []
@@ -274,22 +204,16 @@ def bench_estop(presses: int = 10) -> list[float]:
     with can.Bus(interface="virtual", channel=est.channel) as dev:
         task = dev.send_periodic(frame(False), est.period_s)
         try:
-            with _robot(bcfg) as (sim, guard, seen), GuardClient(bcfg) as client:
+            with robot_and_guard(bcfg) as (sim, guard, seen), GuardClient(bcfg) as client:
                 wait_for(lambda: client.guard_connected, 20.0)
-
-                def stream():
-                    while not stop.is_set():
-                        client.submit(0.2, 0.0)
-                        stop.wait(0.01)
-
-                threading.Thread(target=stream, daemon=True).start()
+                stream_commands(client, stop, 0.2)
                 for _ in range(presses):
                     wait_for(lambda: not guard.link.estop.pressed, 2.0)
                     try:
                         client.rearm("bench")
                     except Exception:  # noqa: BLE001 - the heartbeat may still be settling
                         continue
-                    if not wait_for(lambda: _streaming(guard, seen, 20), 10.0):
+                    if not wait_for(lambda: streamed_moves(guard, seen) >= 20, 10.0):
                         continue
                     task.stop()
                     t0 = time.monotonic()

@@ -46,6 +46,7 @@ from go2_safety.config import Config
 from go2_safety.errors import BridgeError, SafetyStop
 from go2_safety.experiment.annotations import AnnotatedRecorder
 from go2_safety.experiment.pipeline import Pipeline
+from perception.frames import put_newest
 
 log = logging.getLogger(__name__)
 
@@ -97,15 +98,7 @@ class FrameFeed:
     def _run(self) -> None:
         try:
             for raw in self.source:
-                while True:
-                    try:
-                        self._q.put_nowait(raw)
-                        break
-                    except queue.Full:
-                        try:
-                            self._q.get_nowait()  # the newest frame matters
-                        except queue.Empty:
-                            pass
+                put_newest(self._q, raw)
         except Exception as err:  # noqa: BLE001 - a source failure is a camera loss, reported by the loop
             self.error = f"{type(err).__name__}: {err}"
             log.error("camera source failed: %s", self.error)

@@ -20,21 +20,15 @@ publisher dropped.
 from __future__ import annotations
 
 import os
-import socket
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bridge.transport import free_port
 from go2_safety.config import Config
 from go2_safety.errors import InputError
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class _Gate:
@@ -120,7 +114,7 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
     loop = {"off": [], "on": []}
     cpu = {"off": [], "on": []}
     pass_diff = []
-    with tempfile.TemporaryDirectory() as tmp, LiveView("127.0.0.1", _free_port()) as view:
+    with tempfile.TemporaryDirectory() as tmp, LiveView("127.0.0.1", free_port()) as view:
         client = SubscribeAll(view.url)
         pub_clock = time.pthread_getcpuclockid(view._thread.ident)
         try:

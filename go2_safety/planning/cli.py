@@ -6,17 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
-from go2_safety.cli_args import count
+from go2_safety.cli_args import count, print_result
 
 
 def _emit(numbers: dict, as_json: bool, out_dir: str, name: str) -> int:
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     (Path(out_dir) / f"{name}.json").write_text(json.dumps(numbers, indent=2), encoding="utf-8")
-    if as_json:
-        print(json.dumps(numbers))
-    else:
-        for k, v in numbers.items():
-            print(f"{k}: {v}")
+    print_result(numbers, as_json)
     return 0
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, real, seed
+from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, print_result, real, seed
 from go2_safety.config import Config, load_config
 from go2_safety.errors import InputError
 from go2_safety.recording.reader import RecordingReader
@@ -247,9 +247,5 @@ def _bench(args: argparse.Namespace) -> int:
         "timing": "best of 3 runs",
         "opencv_threads": cv2.getNumThreads(),
     }
-    if args.json:
-        print(json.dumps(res))
-    else:
-        for k, v in res.items():
-            print(f"{k:36s} {v}")
+    print_result(res, args.json, "{k:36s} {v}")
     return 0

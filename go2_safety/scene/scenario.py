@@ -31,7 +31,8 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from go2_safety.errors import ConfigError
-from go2_safety.config._base import NonNegFloat, PositiveFloat, Section, Vec2, read_yaml, validate_mapping
+from go2_safety.config._base import (NonNegFloat, PositiveFloat, Region, Section, Vec2, in_region, read_yaml,
+                                     validate_mapping)
 
 
 DEFAULT_RELEASE_HEIGHT = 0.70  # [m]: 2.77 m/s at the foot of the default ramp
@@ -143,7 +144,7 @@ class RenderConfig(Section):
 class ScenarioConfig(Section):
     """One run of the dodgeball experiment; every field has the paper-like default."""
 
-    safe_region: tuple[float, float, float, float] = Field(
+    safe_region: Region = Field(
         (0.05, 0.05, 3.55, 3.55), description="(xmin, ymin, xmax, ymax) bounded by the walls' inner faces [m]"
     )
     wall_thickness: PositiveFloat = Field(0.05, description="wall thickness [m]")
@@ -178,10 +179,7 @@ class ScenarioConfig(Section):
     @model_validator(mode="after")
     def _check(self) -> "ScenarioConfig":
         xmin, ymin, xmax, ymax = self.safe_region
-        if not (xmin < xmax and ymin < ymax):
-            raise ValueError("safe_region must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax")
-        rx, ry = self.robot_start
-        if not (xmin < rx < xmax and ymin < ry < ymax):
+        if not in_region(self.robot_start, self.safe_region):
             raise ValueError("robot_start must lie inside safe_region")
         corners = self.ramp.corners()
         r = self.ball.radius

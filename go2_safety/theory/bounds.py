@@ -82,18 +82,19 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- checks
-def _real(name: str, value: float) -> float:
+def finite_real(name: str, value: float, hint: str = "") -> float:
+    """``value`` as a finite float; InputError naming ``name`` (and ``hint``, what to do) otherwise."""
     try:
         v = float(value)
     except (TypeError, ValueError):
         raise InputError(f"{name} must be a real number, got {value!r}") from None
     if not math.isfinite(v):
-        raise InputError(f"{name} must be finite, got {value!r}")
+        raise InputError(f"{name} must be finite, got {value!r}{'; ' + hint if hint else ''}")
     return v
 
 
 def _alpha(alpha: float, *, allow_zero: bool = True) -> float:
-    a = _real("alpha", alpha)
+    a = finite_real("alpha", alpha)
     lo_ok = a >= 0.0 if allow_zero else a > 0.0
     if not (lo_ok and a < 1.0):
         rng = "[0, 1)" if allow_zero else "(0, 1)"
@@ -102,7 +103,7 @@ def _alpha(alpha: float, *, allow_zero: bool = True) -> float:
 
 
 def _positive(name: str, value: float, *, strict: bool = True) -> float:
-    v = _real(name, value)
+    v = finite_real(name, value)
     if v < 0.0 or (strict and v == 0.0):
         raise InputError(f"{name} must be {'> 0' if strict else '>= 0'}, got {value!r}")
     return v
@@ -288,7 +289,7 @@ def thm3_bound(h0: float, delta: float, epsilon: float, N: int, alpha: float, co
     h0, delta, epsilon, N = _feasibility_inputs(h0, delta, epsilon, N)
     if condition not in ("corrected", "strict", "paper"):
         raise InputError(f"condition must be 'corrected', 'strict' or 'paper', got {condition!r}")
-    a = _real("alpha", alpha)
+    a = finite_real("alpha", alpha)
     if a == 0.0:
         raise InputError("thm3_bound needs alpha in (0, 1); alpha = 0 is the state constraint: use prop1_bound")
     a = _alpha(a, allow_zero=False)
@@ -329,7 +330,7 @@ def issf_trajectory_bound(h0: float, alpha: float, lipschitz_h: float, delta_bar
     The geometric sum is evaluated as written (no closed form), so alpha = 0 gives
     h(x_k) >= -L_h delta_bar for k >= 1 (0^0 = 1). ``k`` may be an integer array.
     """
-    h0 = _real("h0", h0)
+    h0 = finite_real("h0", h0)
     a = _alpha(alpha)
     L = _positive("lipschitz_h (L_h)", lipschitz_h, strict=False)
     db = _positive("delta_bar (disturbance bound)", delta_bar, strict=False)
@@ -350,7 +351,7 @@ def ville_bound(alpha: float, h0: float, B: float, K: ArrayLike) -> Array | floa
     """
     a = _alpha(alpha)
     B = _positive("B (upper bound of h)", B)
-    h0 = _real("h0", h0)
+    h0 = finite_real("h0", h0)
     if h0 > B:
         raise InputError(f"h0 = {h0!r} exceeds the bound B = {B!r}; Thm. 5 needs h(x) <= B (saturate h at B)")
     kk = _steps(K).astype(np.float64)
@@ -374,7 +375,7 @@ def freedman_bound(alpha: float, h0: float, delta_F: float, sigma_F: float, K: A
     h0 < 0 (x_0 already unsafe, so P_u = 1 by Def. 4) gives 1.
     """
     a = _alpha(alpha)
-    h0 = _real("h0", h0)
+    h0 = finite_real("h0", h0)
     dF = _positive("delta_F (one-step deviation bound (24))", delta_F)
     sF = _positive("sigma_F (conditional standard deviation bound (25))", sigma_F)
     kk = _steps(K).astype(np.float64)
@@ -444,7 +445,7 @@ def cantelli_union_bound(epsilon: float, K: int, sigma_h: float, delta_C: float)
     deviation bound, Var(h(x_k) | G_k) <= sigma_h^2 (see the module note on the paper's
     wording); ``delta_C`` >= 0 the enlargement of C [unit of h]. Clipped to 1.
     """
-    eps = _real("epsilon (belief exit probability bound)", epsilon)
+    eps = finite_real("epsilon (belief exit probability bound)", epsilon)
     if not 0.0 <= eps <= 1.0:
         raise InputError(f"epsilon must be a probability in [0, 1], got {epsilon!r}")
     K = _horizon("K", K, minimum=0)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from go2_safety.errors import InputError
-from go2_safety.theory.bounds import freedman_bound, ville_bound
+from go2_safety.theory.bounds import finite_real, freedman_bound, ville_bound
 
 __all__ = ["RiskEstimate", "RiskMonitor"]
 
@@ -93,12 +93,7 @@ class RiskMonitor:
 
     def step(self, h: float, h_pred_next: float | None = None) -> RiskEstimate:
         """Bounds for the next ``horizon`` steps from h = h(x_k); ``h_pred_next`` = planner's h(xi_1)."""
-        try:
-            h = float(h)
-        except (TypeError, ValueError):
-            raise InputError(f"h must be a real number, got {h!r}") from None
-        if not math.isfinite(h):
-            raise InputError(f"h must be finite, got {h!r}; treat a missing safety value as unsafe and stop")
+        h = finite_real("h", h, "treat a missing safety value as unsafe and stop")
         if h_pred_next is not None and not math.isfinite(float(h_pred_next)):
             raise InputError(f"h_pred_next must be finite or None, got {h_pred_next!r}")
 

@@ -22,7 +22,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from go2_safety.config import Config
 from go2_safety.errors import BridgeError
 from go2_safety.recording.messages import compressed_image
-from perception.frames import RawFrame
+from perception.frames import RawFrame, put_newest
 from perception.sources.clock import OffsetEstimator
 
 _IMAGE_MAGIC = (b"\xff\xd8", b"\x89PNG")
@@ -103,15 +103,7 @@ class ZenohSource:
             raw = RawFrame(stamp, raw.payload, rx, raw.stamp)
         else:
             raw = RawFrame(rx, b"", rx, wall)
-        while True:
-            try:
-                self._q.put_nowait(raw)
-                return
-            except queue.Full:
-                try:
-                    self._q.get_nowait()  # keep the newest frames
-                except queue.Empty:
-                    pass
+        put_newest(self._q, raw)
 
     def get(self, timeout_s: float | None = None) -> RawFrame | None:
         """The next frame, or None after ``timeout_s`` (default: the source's timeout)."""
