@@ -1,4 +1,5 @@
-"""CLI of the integrated system: ``experiment dodgeball``, ``replay``, ``run``, ``bench pipeline``."""
+"""CLI of the integrated system: ``experiment dodgeball``, ``replay``, ``run``, ``bench pipeline``, and the benches
+that need the whole chain: ``bench mpc`` (planner, also on a recording) and ``bench faults``."""
 
 from __future__ import annotations
 
@@ -68,7 +69,7 @@ def _dodgeball(args: argparse.Namespace) -> int:
                         pose_source=args.pose_source)
     bar = _progress(spec.trials * len(controllers), "trials")
     try:
-        with open_live_view(args.foxglove) as live:
+        with open_live_view(args.foxglove, cfg.liveview) as live:
             result = run_campaign(cfg, base, spec, progress=lambda: bar.update(1), live=live)
     finally:
         bar.close()
@@ -122,7 +123,7 @@ def _replay(args: argparse.Namespace) -> int:
     n = channels.get(pick_topic(reader, args.camera_topic, IMAGE_SCHEMAS, "--camera-topic"))
     bar = _progress(n.count if n and n.count else 0, "frames")
     try:
-        with open_live_view(args.foxglove) as live:
+        with open_live_view(args.foxglove, cfg.liveview) as live:
             summary = replay(args.recording, cfg, out,
                              ReplayOptions(args.controller, args.camera_topic, args.pose_topic,
                                            tf_child_frame=args.tf_child_frame, realtime=args.realtime),
@@ -137,7 +138,7 @@ def _run(args: argparse.Namespace) -> int:
     from go2_safety.experiment.live import run_live
 
     cfg = load_config(args.config)
-    with open_live_view(args.foxglove) as live:
+    with open_live_view(args.foxglove, cfg.liveview) as live:
         return run_live(cfg, controller=args.controller, assume_yes=args.yes, duration_s=args.duration, live=live,
                         pose_source=args.pose_source)
 
@@ -157,6 +158,29 @@ def _bench(args: argparse.Namespace) -> int:
     result = bench_pipeline(_config(args.config), args.recording, args.controller, args.repeat,
                             min_frames=args.frames)
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
+    return 0
+
+
+def _bench_mpc(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.bench import planner_on_recording
+    from go2_safety.planning.bench import bench_mpc
+    from go2_safety.recording import RecordingReader
+
+    recording = None if args.recording == "none" else args.recording
+    if recording is not None:
+        RecordingReader(recording).channels()  # a missing or broken recording fails now, not after the bench
+    numbers = bench_mpc(steps=args.steps)
+    if recording is not None:
+        numbers["perceived"] = planner_on_recording(recording)
+    print(json.dumps(numbers) if args.json else json.dumps(numbers, indent=2))
+    return 0
+
+
+def _bench_faults(args: argparse.Namespace) -> int:
+    from go2_safety.experiment.faultbench import bench_faults
+
+    result = bench_faults(args.trials)
+    print_result(result, args.json, "{k:>18}: {v}")
     return 0
 
 
@@ -314,6 +338,13 @@ def register(reg) -> None:
         if name == "planner":
             p.add_argument("--controller", choices=CONTROLLERS, default=None)
 
+    b = reg.bench("mpc", "RTI (OSQP) vs IPOPT per-step time and cost on a Poisson h with a moving obstacle", _bench_mpc)
+    b.add_argument("--steps", type=count(1, 10_000), default=200, help="closed-loop steps [-]")
+    b.add_argument("--recording", default=DEFAULT_RECORDING,
+                   help="also time the planner on the perceived 11-slice field of this recording ('none': skip)")
+    f = reg.bench("faults", "fault -> stop at the simulated robot: dead camera, killed/frozen planner, lost links, "
+                  "CAN e-stop (the README reliability table)", _bench_faults)
+    f.add_argument("--trials", type=count(1, 100), default=3, help="trials per case")
     p = reg.bench("pipeline", "per-stage and end-to-end frame -> command latency on a shipped recording", _bench)
     p.add_argument("--recording", default=DEFAULT_RECORDING)
     p.add_argument("--config", default=None)

@@ -53,8 +53,8 @@ from go2_safety.experiment.report import FIG5_TIMES
 from go2_safety.experiment.timeline import FrameTiming, PoseHistory, boundaries
 from go2_safety.experiment.trial_log import TrialLog
 from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World, WorldState
+from go2_safety.scene.operator import configure_for_scenario
 from go2_safety.scene.renderer import RenderedFrame, RobotMarker
-from perception.simscene import configure_for_scenario
 
 log = logging.getLogger(__name__)
 

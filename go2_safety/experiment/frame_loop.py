@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from go2_safety.config.latency import LatencyConfig
-from go2_safety.experiment.pipeline import CommandMsg, Pipeline
+from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.experiment.stages import CommandMsg
 from go2_safety.experiment.timeline import FrameQueue, FrameTiming, PoseHistory
 
 
