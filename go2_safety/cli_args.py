@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import tempfile
@@ -119,6 +120,15 @@ def plot_suffixes() -> tuple[str, ...]:
     from matplotlib.backend_bases import FigureCanvasBase
 
     return tuple(sorted(f".{k}" for k in FigureCanvasBase.get_supported_filetypes()))
+
+
+def save_figure(out: Path, name: str, data: dict, plot: Callable[[Path], object]) -> Path:
+    """Write a figure's numbers to ``out/name.json`` and ``plot(out/name.png)``; returns the PNG's path."""
+    png, numbers = out / f"{name}.png", out / f"{name}.json"
+    numbers.write_text(json.dumps(data) + "\n", encoding="utf-8")
+    plot(png)
+    logging.getLogger(__name__).info("wrote %s and %s", png, numbers)
+    return png
 
 
 def print_result(result: Mapping, as_json: bool, line: str = "{k}: {v}") -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _bridge_testkit import free_port
+from _bridge_testkit import free_port, wait_until
 from _foxglove_images import assert_images_open_in_foxglove, check_image
 from _foxglove_ws_client import connect_when_up
 
@@ -120,19 +120,10 @@ class _BlockingChannel:
         pass
 
 
-def _wait(cond, timeout: float = 30.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
-
-
 def test_a_stalled_publisher_never_blocks_the_loop_and_drops_the_oldest():
     with LiveView("127.0.0.1", 0, queue_size=4) as view:
         view.advertise(ChannelSpec("/t", "go2_safety.Json", "jsonschema", b"{}", "json"))
-        assert _wait(lambda: "/t" in view._channels)
+        assert wait_until(lambda: "/t" in view._channels, 30.0)
         fake = view._channels["/t"] = _BlockingChannel()
         view.offer("/t", b"0")
         assert fake.entered.wait(30)            # the publisher holds message 0 and is stuck in log()
@@ -140,7 +131,7 @@ def test_a_stalled_publisher_never_blocks_the_loop_and_drops_the_oldest():
             view.offer("/t", str(k).encode())
         assert view.dropped == 10_000 - 4
         fake.release.set()
-        assert _wait(lambda: len(fake.logged) == 5)
+        assert wait_until(lambda: len(fake.logged) == 5, 30.0)
     assert fake.logged == [b"0", b"9997", b"9998", b"9999", b"10000"]  # the newest 4 survive
     assert view.stats()["published"] == 5
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _bridge_testkit import wait_until
 from _foxglove_ws_client import connect_when_up
 
 from go2_safety.config import LiveViewConfig, load_config
@@ -43,15 +44,6 @@ class _CountingChannel:
         pass
 
 
-def _wait(cond, timeout: float = 30.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
-
-
 def _subscribe_until_live(client, view: LiveView, topics, timeout: float = 60.0) -> None:
     """Subscribe, and again to the channels the server has not taken the subscription for: on a loaded
     machine the SDK's server can refuse one for a channel it has just advertised ('unknown channel')."""
@@ -60,7 +52,7 @@ def _subscribe_until_live(client, view: LiveView, topics, timeout: float = 60.0)
     while missing:
         assert time.monotonic() < deadline, f"the server never took the subscriptions to {missing}"
         client.subscribe(missing)
-        _wait(lambda: all(view._channels[t].has_sinks() for t in missing), 2.0)
+        wait_until(lambda: all(view._channels[t].has_sinks() for t in missing), 2.0)
         missing = [t for t in missing if not view._channels[t].has_sinks()]
 
 
@@ -121,7 +113,7 @@ def test_nothing_is_built_or_sent_for_channels_no_client_subscribes_to(monkeypat
             client.wait_for_topics(["/g"], time.monotonic() + 30)
             for k in (1, 2, 3):  # nobody subscribes: not even built
                 view.defer(rec.write_grid, "/g", float(k), arrays[k], (0.0, 0.0), 0.05)
-            assert _wait(view.idle)
+            assert wait_until(view.idle, 30.0)
             assert built == [0.0]
             _subscribe_until_live(client, view, ["/g"])
             for k in range(4, 8):

@@ -15,12 +15,10 @@ import math
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from go2_safety.cli_args import real, seed
-from go2_safety.errors import InputError
+from go2_safety.cli_args import count, prepare_out_dir, real, save_figure, seed
 from go2_safety.quadrotor.experiment import fig6_data, plot_fig6, run_monte_carlo, summarize
 from go2_safety.quadrotor.planner import KINDS, QuadPlannerSpec
 from go2_safety.quadrotor.sim import QuadScene, draw_scene, run_trial
@@ -28,44 +26,11 @@ from go2_safety.quadrotor.sim import QuadScene, draw_scene, run_trial
 log = logging.getLogger(__name__)
 
 
-def _out_dir(path: str) -> Path:
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} exists and is not a folder; pass a folder path")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputError(f"--out {out}: cannot create the folder ({err.strerror}); pass a writable path") from None
-    return out
-
-
-def _speed(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--speed must be a number [m/s], got {text!r}") from None
-    if not (math.isfinite(v) and 0.5 <= v <= 10.0):
-        raise argparse.ArgumentTypeError(f"--speed must lie in [0.5, 10] m/s, got {text!r}")
-    return v
-
-
-def _trials(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--trials must be an integer, got {text!r}") from None
-    if not 1 <= v <= 10_000:
-        raise argparse.ArgumentTypeError(f"--trials must lie in [1, 10000], got {v}")
-    return v
-
-
 def _fig6(args: argparse.Namespace) -> int:
-    out = _out_dir(args.out)
+    out = prepare_out_dir(args.out)
     scene = QuadScene(speed=args.speed, heading=math.radians(args.heading), seed=args.seed)
     data, trials = fig6_data(scene)
-    (out / "fig6.json").write_text(json.dumps(data) + "\n", encoding="utf-8")
-    plot_fig6(trials, out / "fig6.png")
-    log.info("wrote %s and %s", out / "fig6.png", out / "fig6.json")
+    save_figure(out, "fig6", data, lambda png: plot_fig6(trials, png))
     if args.json:
         print(json.dumps(data))
     else:
@@ -79,7 +44,7 @@ def _fig6(args: argparse.Namespace) -> int:
 def _experiment(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    out = _out_dir(args.out)
+    out = prepare_out_dir(args.out)
     controllers = KINDS if args.controller == "all" else (args.controller,)
     bar = tqdm(total=args.trials * len(controllers), desc="trials", unit="trial", file=sys.stderr,
                disable=None, leave=False)
@@ -145,16 +110,16 @@ def _bench(args: argparse.Namespace) -> int:
 
 def register(reg) -> None:
     p = reg.paper("fig6", "Fig. 6: quadrotor dodging a projectile, SUP-MARIO vs MPC vs DCBF-OP (one paired trial)", _fig6)
-    p.add_argument("--speed", type=_speed, default=6.0, help="obstacle speed [m/s] (default 6.0; paper max 6.24)")
+    p.add_argument("--speed", type=real(0.5, 10.0, unit="m/s"), default=6.0, help="obstacle speed [m/s] (default 6.0; paper max 6.24)")
     p.add_argument("--heading", type=real(-360.0, 360.0, unit="deg"), default=180.0,
                    help="obstacle heading [deg] (default 180: from +x)")
     p.add_argument("--seed", type=seed, default=0, help="noise seed")
     e = reg.group_command("experiment", "quadrotor", "Monte Carlo of the quadrotor experiment (paper Sec. VIII)", _experiment)
     e.add_argument("--controller", choices=("all", *KINDS), default="all")
-    e.add_argument("--trials", type=_trials, default=40)
+    e.add_argument("--trials", type=count(1, 10_000), default=40)
     e.add_argument("--seed", type=seed, default=0)
     e.add_argument("--out", default="out/quadrotor", help="folder for summary.json and fig6.png")
     e.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     b = reg.bench("quadrotor", "SUP-MARIO step time (N = 20, dt = 0.05 s, 3-D double integrator)", _bench)
-    b.add_argument("--trials", type=_trials, default=10, help="paired trials whose steps are timed")
+    b.add_argument("--trials", type=count(1, 10_000), default=10, help="paired trials whose steps are timed")
     b.add_argument("--seed", type=seed, default=0)

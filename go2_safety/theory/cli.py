@@ -11,12 +11,10 @@ import argparse
 import json
 import logging
 import time
-from pathlib import Path
 
 import numpy as np
 
-from go2_safety.cli_args import count
-from go2_safety.errors import InputError
+from go2_safety.cli_args import count, prepare_out_dir, save_figure
 from go2_safety.theory.fig2 import DEFAULT_EPSILONS, fig2_data, plot_fig2
 
 log = logging.getLogger(__name__)
@@ -33,14 +31,9 @@ def _epsilons(text: str) -> tuple[float, ...]:
 
 
 def _fig2(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} exists and is not a folder; pass a folder path")
+    out = prepare_out_dir(args.out)
     data = fig2_data(epsilons=args.epsilons, condition=args.condition)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "fig2.json").write_text(json.dumps(data) + "\n", encoding="utf-8")
-    plot_fig2(data, out / "fig2.png")
-    log.info("wrote %s and %s", out / "fig2.png", out / "fig2.json")
+    save_figure(out, "fig2", data, lambda png: plot_fig2(data, png))
     if args.json:
         print(json.dumps(data))
     else:
