@@ -28,6 +28,13 @@ what perception and the planner use; its error against the simulator's truth is 
 (``/pose/error``) and summarised as ``pose_error_m_p99``.
 
 Success is judged by ground truth only (:mod:`go2_safety.experiment.outcome`).
+
+:func:`run_trial` wires the parts, each with one job: :class:`TrialScene` (world, camera,
+truth check), :class:`TrialPose` (the pose source and what the simulator sends it),
+:class:`TrialRecording` (the MCAP channels), :class:`LinkStepper` (lock-step, link loss),
+:class:`TrialLoop` (one step boundary: capture, log, tick) and, in
+:mod:`go2_safety.experiment.frame_loop`, the pipeline's side (pose + pipeline + charged
+compute, the frame queue and the commands waiting for a tick).
 """
 
 from __future__ import annotations
