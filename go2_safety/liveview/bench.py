@@ -21,11 +21,14 @@ iteration incl. recording [ms]; the loop thread's CPU time in frame -> command, 
 whole process's CPU time in it [ms]; the loop thread's CPU time in the recorder's
 ``frame()``, where the hand-off happens), the per-pass differences on - off of the frame ->
 command median, of the loop thread's CPU median, of the process CPU median and of the
-recorder's loop-thread CPU (the hand-off's own cost), and the
-median of each over the passes (``median_difference_ms``: the criterion); the CPU time of the
-live view's threads (publisher + the SDK's server threads; the publisher alone, the only one
-that takes the GIL) and of the client process per frame with the view on [ms]. CPU times come from ``/proc/<pid>/task/<tid>/schedstat`` and
-``time.thread_time``; they do not count waiting for a core, so they hold on a loaded machine.
+recorder's loop-thread CPU (the hand-off's own cost), and the median of each over the passes
+(``median_difference_ms``: the criterion); the paired per-frame differences (each frame is on
+in one pass and off in its phase-swapped partner: ``paired_frame_median_difference_ms``, which
+takes the frame's own content out of the noise); the CPU time of the live view's threads
+(publisher + the SDK's server threads; the publisher alone, the only one that takes the GIL)
+and of the client process per frame with the view on [ms]. CPU times come from
+``/proc/<pid>/task/<tid>/schedstat`` and ``time.thread_time``; they do not count waiting for a
+core, so they hold on a loaded machine.
 """
 
 from __future__ import annotations
@@ -160,6 +163,7 @@ def _one_pass(cfg: Config, msgs, controller: str, out: Path | None, gate: _Gate,
     pipeline = Pipeline(cfg, controller)
     pose = tuple(float(v) for v in cfg.arena.goal) + (0.0,)
     res = {m: {"step": [], "loop": [], "cpu": [], "proc": [], "rec_cpu": []} for m in ("off", "on")}
+    res["frames"] = []  # (on?, frame -> command [ms], its loop-thread CPU [ms]) in frame order
     period = 1.0 / fps
     n = 0
     with AnnotatedRecorder(out, cfg, controller, {"bench": "liveview"}, live=gate) as rec:
@@ -186,6 +190,7 @@ def _one_pass(cfg: Config, msgs, controller: str, out: Path | None, gate: _Gate,
             r["cpu"].append((c1 - c0) * 1e3)
             r["proc"].append((p1 - p0) * 1e3)
             r["rec_cpu"].append((c2 - c1) * 1e3)
+            res["frames"].append((mode == "on", (w1 - w0) * 1e3, (c1 - c0) * 1e3))
     gate.on = False
     return res
 
@@ -228,6 +233,7 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
     diffs = {c: {"step": [], "cpu": [], "proc": [], "rec_cpu": []} for c in CONDITIONS}
     view_cpu = {c: 0 for c in CONDITIONS}
     pub_cpu = {c: 0 for c in CONDITIONS}
+    by_phase = {c: {True: [], False: []} for c in CONDITIONS}  # per-frame lists of the passes, by first_on
     client_cpu = {c: 0 for c in CONDITIONS}
     on_frames = {c: 0 for c in CONDITIONS}
     me = os.getpid()
@@ -248,8 +254,9 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
                 cond = CONDITIONS[k % 2]
                 client.subscribe(view, cond == "client")
                 v0, p0, c0 = _task_ns(me, view_tids), _task_ns(me, pub_tids), client.cpu_ns()
-                res = _one_pass(cfg, msgs, controller, out(f"pass{k}"), gate, rate, block,
-                                first_on=(k // 2) % 2 == 0)  # the same frames off in one pass, on in the other
+                first_on = (k // 2) % 2 == 0  # the same frames off in one pass, on in the other
+                res = _one_pass(cfg, msgs, controller, out(f"pass{k}"), gate, rate, block, first_on=first_on)
+                by_phase[cond][first_on].append(res.pop("frames"))
                 _wait_idle(view)
                 view_cpu[cond] += _task_ns(me, view_tids) - v0
                 pub_cpu[cond] += _task_ns(me, pub_tids) - p0
@@ -270,6 +277,7 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
     for cond in CONDITIONS:
         d = diffs[cond]
         n_on = max(1, on_frames[cond])
+        paired = _paired(by_phase[cond])
         out_json[cond] = {
             "off": _stats(acc[cond]["off"]), "on": _stats(acc[cond]["on"]),
             "pass_median_differences_ms": d["step"],
@@ -280,6 +288,9 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
             "process_cpu_difference_ms": round(float(np.median(d["proc"])), 3),
             "pass_recording_loop_thread_cpu_differences_ms": d["rec_cpu"],
             "recording_loop_thread_cpu_difference_ms": round(float(np.median(d["rec_cpu"])), 3),
+            "paired_frames": paired["n"],
+            "paired_frame_median_difference_ms": paired["step"],
+            "paired_frame_loop_thread_cpu_median_difference_ms": paired["cpu"],
             "live_view_threads_cpu_ms_per_frame_on": round(view_cpu[cond] / 1e6 / n_on, 4),
             "publisher_thread_cpu_ms_per_frame_on": round(pub_cpu[cond] / 1e6 / n_on, 4),
             "client_process_cpu_ms_per_frame_on": round(client_cpu[cond] / 1e6 / n_on, 4),
@@ -292,6 +303,20 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
     out_json["load_average_before_after"] = [round(load_before[0], 2), round(os.getloadavg()[0], 2)]
     out_json["cpu_count"] = os.cpu_count()
     return out_json
+
+
+def _paired(by_phase: dict[bool, list]) -> dict:
+    """Each frame of the recording on in one pass and off in its phase-swapped partner: the median of
+    the per-frame differences (on - off) of frame -> command and of its loop-thread CPU [ms]."""
+    d_step, d_cpu = [], []
+    for a, b in zip(by_phase[True], by_phase[False]):
+        for (on_a, s_a, c_a), (_on_b, s_b, c_b) in zip(a, b):
+            sign = 1.0 if on_a else -1.0
+            d_step.append(sign * (s_a - s_b))
+            d_cpu.append(sign * (c_a - c_b))
+    if not d_step:
+        return {"n": 0, "step": None, "cpu": None}
+    return {"n": len(d_step), "step": round(float(np.median(d_step)), 3), "cpu": round(float(np.median(d_cpu)), 3)}
 
 
 def _wait_idle(view, timeout: float = 10.0) -> None:
