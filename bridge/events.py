@@ -19,7 +19,8 @@ from dataclasses import asdict, dataclass
 log = logging.getLogger(__name__)
 
 #: Event kinds.
-KINDS = ("stop", "rearm", "rearm_refused", "resume", "rejected", "source_lost", "source_back", "peer_lost", "peer_back")
+KINDS = ("stop", "rearm", "rearm_refused", "resume", "rejected", "source_lost", "source_back", "peer_lost", "peer_back",
+         "fault_injected")
 
 
 @dataclass(frozen=True, slots=True)

@@ -117,6 +117,22 @@ def _read_image(path: str, monitor: FrameMonitor, what: str) -> NDArray[np.uint8
     return frame.image
 
 
+def check_prompts(config: Config, image: Payload, what: str = "the prompt image") -> None:
+    """Build the prompt segmenter of ``config`` on ``image`` (BGR (H, W, 3) full resolution, or
+    JPEG/PNG bytes) as the pipeline does on its first frame; :class:`ConfigError` naming
+    ``perception.positive_prompts`` / ``negative_prompts`` if it refuses them. No-op for other segmenters."""
+    if config.perception.segmenter != "prompt":
+        return
+    pipe = PerceptionPipeline(config)
+    frame = pipe.monitor.check(0.0, image)
+    if frame.image is None:
+        raise ConfigError(f"{what}: {frame.detail}")
+    try:
+        pipe._make_segmenter(frame.image)
+    except InputError as err:
+        raise ConfigError(f"perception.positive_prompts / negative_prompts on {what}: {err}") from None
+
+
 def _unrefined(blobs: list[Blob]) -> list[RefinedBlob]:
     """Binary coverage of each blob (edge refinement off)."""
     return [RefinedBlob(b, b.bbox[0], b.bbox[1], b.mask.astype(np.float32), b.centroid) for b in blobs]

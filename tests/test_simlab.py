@@ -1,67 +1,106 @@
 """The dress rehearsal: `sim-lab` and the unchanged `run --config configs/sim_live.yaml` in separate processes.
 
-Both on loopback (the live config's endpoints). The test waits on processes and files with
-deadlines. It checks what the live path must do, not the dodge (a loaded 2-core machine
-rehearses at a lower frame rate): frames flow over Zenoh, the planner commands the robot,
-the run is recorded, and it ends with StopMove.
+Both on loopback (the shipped live config on free ports). The test waits on processes and Zenoh
+messages with deadlines. It checks what the live path must do, not the dodge (a loaded 2-core
+machine rehearses at a lower frame rate): frames flow over Zenoh, the planner commands the robot
+away from the ball when it comes, the run is recorded, and it ends with StopMove.
+
+The prompts: the experiment derives them per scene draw (the held ball is the positive prompt);
+a live config derived for another draw than the one sim-lab renders was what made `run` refuse
+every frame ("negative prompt 3 ... lies on the same object as a positive prompt") and send only
+zeros; sim-lab and `config check --scenario` now refuse such a config, naming the fix.
 """
 
 from __future__ import annotations
 
-import json
-import signal
-import subprocess
-import sys
-from pathlib import Path
+import math
+import time
 
 import numpy as np
 import pytest
-import yaml
 
+from go2_safety.cli import main
 from go2_safety.config import load_config
-from go2_safety.experiment.simlab import live_config
+from go2_safety.errors import ConfigError
+from go2_safety.experiment.simlab import check_scene_prompts, live_config, scene_frame
 from go2_safety.recording import read_messages
 from go2_safety.scene import load_scenario
+from perception.pipeline import check_prompts
+from _simlab_harness import START_S, Observer, finish, logs, start_run, start_sim_lab, write_live_config
 
-pytestmark = pytest.mark.network
-ROOT = Path(__file__).resolve().parents[1]
+ROOT_CFG = "configs/sim_live.yaml"
+SCENARIO = "configs/scenarios/dodgeball.yaml"
 
 
-def test_shipped_live_config_matches_the_simulated_camera():
-    shipped = load_config(ROOT / "configs" / "sim_live.yaml")
-    made = live_config(load_config(ROOT / "configs" / "sim.yaml"), load_scenario(ROOT / "configs" / "scenarios" / "dodgeball.yaml"))
+@pytest.fixture(scope="module")
+def base():
+    from _simlab_harness import ROOT
+
+    return load_config(ROOT / "configs" / "sim.yaml"), load_config(ROOT / ROOT_CFG), load_scenario(ROOT / SCENARIO)
+
+
+def test_shipped_live_config_matches_the_simulated_camera(base):
+    sim, shipped, sc = base
+    made = live_config(sim, sc)
     assert shipped.camera.source == "zenoh" and shipped.pose.source == "natnet"
     np.testing.assert_allclose(np.array(shipped.camera.homography), np.array(made.camera.homography), rtol=1e-12)
     np.testing.assert_allclose(np.array(shipped.perception.positive_prompts), np.array(made.perception.positive_prompts))
+    check_scene_prompts(shipped, sc)  # the shipped config is the default scene's, and the segmenter takes it
 
 
+def test_prompts_of_another_scene_draw_are_refused_before_run_starts(base):
+    sim, shipped, sc = base
+    other = sc.sample(1)  # another release height: the held ball sits elsewhere on the ramp
+    # the helper's symptom: on that scene's first frame the segmenter refuses the shipped prompts
+    with pytest.raises(ConfigError, match="negative prompt 3 .* same object as a positive prompt"):
+        check_prompts(shipped, scene_frame(shipped, other), "that frame")
+    with pytest.raises(ConfigError, match=r"perception\.positive_prompts was not derived for .*--write-config"):
+        check_scene_prompts(shipped, other, "seed 1")
+    mine = live_config(sim, other)  # derived for that draw, as the experiment derives it: accepted
+    check_scene_prompts(mine, other)
+    assert not np.allclose(mine.perception.positive_prompts, shipped.perception.positive_prompts, atol=2.0)
+
+
+def test_config_check_validates_the_prompts_on_the_scene(capsys):
+    assert main(["config", "check", ROOT_CFG, "--scenario", SCENARIO]) == 0
+    assert "prompt segmenter accepts them" in capsys.readouterr().out
+    assert main(["config", "check", ROOT_CFG, "--scenario", SCENARIO, "--seed", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "perception.positive_prompts" in err and "--write-config" in err
+
+
+@pytest.mark.timeout(540)  # start-up (kernel compiles) on a loaded machine: START_S
 @pytest.mark.slow
-def test_two_process_dry_run_records_and_ends_with_stopmove(tmp_path):
-    cfg_data = yaml.safe_load((ROOT / "configs" / "sim_live.yaml").read_text())
-    cfg_data["recording"]["out_dir"] = str(tmp_path / "rec")
-    cfg_path = tmp_path / "live.yaml"
-    cfg_path.write_text(yaml.safe_dump(cfg_data))
-    exe = [sys.executable, "-m", "go2_safety", "-q"]
-    sim = subprocess.Popen([*exe, "sim-lab", "--config", str(cfg_path), "--release-after", "0.5", "--after-release",
-                            "60", "--timeout", "120", "--truth-out", str(tmp_path / "truth.mcap"), "--json"],
-                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+@pytest.mark.network
+def test_two_process_dry_run_dodges_records_and_ends_with_stopmove(tmp_path):
+    cfg_path, cfg = write_live_config(tmp_path)
+    obs = Observer(cfg)
+    sim = start_sim_lab(cfg_path, tmp_path, "--release", "zenoh", "--after-release", "120")
+    run = start_run(cfg_path, tmp_path)
     try:
-        run = subprocess.run([*exe, "run", "--config", str(cfg_path), "--yes", "--duration", "8"], cwd=ROOT,
-                             stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=150)
-        sim.send_signal(signal.SIGTERM)  # the run is over: end sim-lab, keep its verdict
-        out, err = sim.communicate(timeout=60)
+        # run has armed the guard and streams fresh commands: release the ball (the Zenoh trigger key)
+        assert obs.wait(lambda: sum(not c[3] for c in obs.commands) >= 20, START_S), "run never streamed\n" + logs(tmp_path)
+        t_rel = time.monotonic()
+        obs.release.put(b"")
+        # the robot holds its start (the goal) until the ball comes: a command of > 0.3 m/s is a dodge;
+        # else run's commands for 6 s after the release (its loop sends one per frame and per 5 ms)
+        dodge = lambda c: c[0] > t_rel and math.hypot(c[1], c[2]) > 0.3 and not c[3]  # noqa: E731
+        obs.wait(lambda: sum(map(dodge, obs.commands)) >= 3 or obs.commands[-1][0] - t_rel > 6.0, START_S)
     finally:
-        if sim.poll() is None:
-            sim.kill()
-    assert run.returncode == 0, run.stderr[-2000:]
-    verdict = json.loads(out.strip().splitlines()[-1])
+        verdict, rc = finish(sim, run, tmp_path, sim_first=False)  # run first (Ctrl-C): its StopMove reaches the robot
+        obs.close()
+    assert rc == 0, logs(tmp_path)
     assert verdict["released"] and verdict["frames"] > 30 and verdict["moves_received"] > 10
     rec = list((tmp_path / "rec").glob("run_*.mcap"))
     assert len(rec) == 1
-    cmds = list(read_messages(rec[0], "/planner/command"))
-    assert len(cmds) >= 5  # a fresh process compiles its kernels first; on a loaded machine few frames
+    cmds = [m.message for m in read_messages(rec[0], "/planner/command")]
+    assert len(cmds) >= 5
+    # the planner's avoidance commands (what run's pipeline solved per frame) once the ball came
+    dodge = [c for c in cmds if c["speed"] > 0.3]
+    assert dodge, f"no avoidance command: peak {max(c['speed'] for c in cmds):.3f} m/s\n" + logs(tmp_path)
+    assert min(c["stamp"] for c in dodge) >= verdict["release_wall"] - 0.05, "a dodge before the ball came"
     truth = [m.message for m in read_messages(tmp_path / "truth.mcap", "/truth/ground_truth")]
     assert truth and truth[-1]["t_since_release"] is not None
-    # the run ended (--duration 8 s after its first command) with Move(0,0,0) + StopMove through
-    # the guard: the last request the simulated robot received is StopMove, and it stands still
+    # the run ended (Ctrl-C) with Move(0,0,0) + StopMove through the guard: the last request the
+    # simulated robot received is StopMove, and it stands still
     assert verdict["last_request"] == "StopMove" and verdict["final_speed_mps"] < 0.05

@@ -143,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     with open_live_view(args.foxglove) as live:
         return run_live(cfg, controller=args.controller, assume_yes=args.yes, duration_s=args.duration, live=live,
-                        pose_source=args.pose_source)
+                        pose_source=args.pose_source, rehearsal_faults=args.rehearsal_faults)
 
 
 def _node(args: argparse.Namespace) -> int:
@@ -169,8 +169,12 @@ def _sim_lab(args: argparse.Namespace) -> int:
     from go2_safety.scene import load_scenario
 
     sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
+    scene = f"the scene of {args.scenario or 'configs/scenarios/dodgeball.yaml'}"
     if args.seed is not None:
         sc = sc.sample(args.seed)
+        scene += f" drawn with --seed {args.seed}"
+    if args.send:
+        return _sim_lab_send(args)
     if args.write_config:
         prepare_out_file(args.write_config, (".yaml", ".yml"), "--write-config")
         base = _config(args.base_config)
@@ -181,15 +185,42 @@ def _sim_lab(args: argparse.Namespace) -> int:
         prepare_out_file(args.truth_out, (".mcap",), "--truth-out")
     opts = SimLabOptions(release=args.release, release_after_s=args.release_after, after_release_s=args.after_release,
                          timeout_s=args.timeout, truth_out=args.truth_out, pose_source=args.pose_source,
-                         camera_drop_after_s=args.drop_camera_after, state_drop_after_s=args.drop_state_after)
-    with SimLab(cfg, sc, opts, guard=not args.no_guard) as lab:
+                         camera_drop_after_s=args.drop_camera_after, state_drop_after_s=args.drop_state_after,
+                         planner_freeze_after_s=args.freeze_planner_after, peer_drop_after_s=args.drop_peer_after,
+                         droppable_link=args.droppable_link)
+    with SimLab(cfg, sc, opts, guard=not args.no_guard, scene=scene) as lab:
         res = lab.run()
     if args.json:
         print(json.dumps(res.as_dict()))
     else:
         for k, v in res.as_dict().items():
             print(f"{k:>22}: {v}")
-    return 0 if res.success or res.faults else 1
+    if res.faults:  # a fault trial passes when every fault ended in its documented stop
+        return 0 if all(f["stopped"] for f in res.faults) else 1
+    return 0 if res.success else 1
+
+
+def _sim_lab_send(args: argparse.Namespace) -> int:
+    """Put one trigger to a running sim-lab (``--send release`` or a fault kind) and exit."""
+    import zenoh
+
+    from bridge.clock import wait_for
+    from bridge.transport import session_config
+    from go2_safety.experiment.simlab import RELEASE_KEY
+    from go2_safety.experiment.simlab_faults import FAULT_KEY
+
+    cfg = load_config(args.config or (_ROOT / "configs" / "sim_live.yaml"))
+    prefix = cfg.bridge.guard.prefix.strip("/")
+    key, payload = (f"{prefix}/{RELEASE_KEY}", b"") if args.send == "release" else (f"{prefix}/{FAULT_KEY}", args.send.encode())
+    zc = session_config(cfg.bridge, listen=(), connect=tuple(cfg.bridge.connect), mode="peer", what="sim-lab trigger")
+    with zenoh.open(zc) as session:
+        pub = session.declare_publisher(key)
+        if not wait_for(lambda: pub.matching_status.matching, 10.0):
+            raise InputError(f"sim-lab --send: no sim-lab listens on {key} at {', '.join(cfg.bridge.connect)} "
+                             "(start `go2-safety sim-lab` with this --config first)")
+        pub.put(payload)
+    print(f"sent {args.send} to {key}")
+    return 0
 
 
 def _rehearse(args: argparse.Namespace) -> int:
@@ -203,7 +234,7 @@ def _rehearse(args: argparse.Namespace) -> int:
     try:
         summary = rehearse(cfg, sc, args.trials, args.seed, args.out, controller=args.controller,
                            release_after_s=args.release_after, after_release_s=args.after_release, fault=args.fault,
-                           progress=lambda: bar.update(1))
+                           fault_after_s=args.fault_after, lockstep=args.lockstep, progress=lambda: bar.update(1))
     finally:
         bar.close()
     Path(args.out, "rehearsal.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
@@ -211,11 +242,24 @@ def _rehearse(args: argparse.Namespace) -> int:
         print(json.dumps({k: v for k, v in summary.items() if k != "rows"} | {"rows": [
             {"trial": r["trial"], "success": r["success"], "latency_ms_p50": r["run"].get("latency_ms_p50"),
              "latency_ms_p99": r["run"].get("latency_ms_p99"), "missed_frames": r["missed_frames"],
-             "events": r["run"].get("events")} for r in summary["rows"]]}))
+             "events": r["run"].get("events"), "min_clearance_m": r["verdict"].get("min_clearance_m"),
+             "collision_t": r["verdict"].get("collision_t"), "faults": r["faults"]}
+            | ({"lockstep": r["lockstep"]} if "lockstep" in r else {}) for r in summary["rows"]]}))
     else:
         print(f"success {summary['success_rate']:.0%} over {args.trials} trials; latency p50 "
               f"{summary['latency_ms_p50_median']} ms, p99 max {summary['latency_ms_p99_max']} ms; "
               f"missed frames {summary['missed_frames_total']}")
+        for r in summary["rows"]:
+            line = f"trial {r['trial']}: {'safe' if r['success'] else 'FAIL'}"
+            if "lockstep" in r:
+                line += f"; lock-stepped: {'safe' if r['lockstep']['success'] else 'FAIL'}"
+            for f in r["faults"]:
+                line += (f"; fault {f['kind']} -> {f['guard_stop'] or 'no guard stop'} after {f['guard_stop_after_s']} s,"
+                         f" robot at rest after {f['still_after_s']} s ({'ok' if f['stopped'] else 'NOT STOPPED'})")
+            print(line)
+        if "lockstep_success_rate" in summary:
+            print(f"lock-stepped experiment on the same draws: {summary['lockstep_success_rate']:.0%} "
+                  f"({summary['lockstep_command']})")
     return 0
 
 
@@ -280,6 +324,16 @@ def register(reg) -> None:
     p.add_argument("--pose-source", choices=("natnet", "zenoh"), default="natnet", help="the mocap stream served")
     p.add_argument("--drop-camera-after", type=real(0.0, 600.0, unit="s"), default=None, help="fault: camera stops this long after release [s]")
     p.add_argument("--drop-state-after", type=real(0.0, 600.0, unit="s"), default=None, help="fault: robot state stops this long after release [s]")
+    p.add_argument("--freeze-planner-after", type=real(0.0, 600.0, unit="s"), default=None,
+                   help="fault: run's live loop freezes this long after release (run needs --rehearsal-faults) [s]")
+    p.add_argument("--drop-peer-after", type=real(0.0, 600.0, unit="s"), default=None,
+                   help="fault: the guard's Zenoh link to the robot drops this long after release [s]")
+    p.add_argument("--droppable-link", action="store_true",
+                   help="route the guard -> robot link through a loopback proxy that a peer fault cuts (needed for "
+                        "`--send peer`; implied by --drop-peer-after)")
+    p.add_argument("--send", choices=("release", "camera", "state", "planner", "peer"), default=None,
+                   help="instead: tell the sim-lab running with --config to release the ball or inject this "
+                        "fault now (a put to <guard prefix>/sim/release or sim/fault), then exit")
     p.add_argument("--no-guard", action="store_true", help="do not start the in-process guard")
     p.add_argument("--write-config", default=None, metavar="PATH",
                    help="instead: write the live config for this scene (from --base-config) and exit")
@@ -294,7 +348,12 @@ def register(reg) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default="mpc-dcbf")
     p.add_argument("--release-after", type=real(0.0, 600.0, unit="s"), default=1.0, help="seconds after the first command [s]")
     p.add_argument("--after-release", type=real(0.0, 600.0, lo_open=True, unit="s"), default=3.0, help="judged window after the release [s]")
-    p.add_argument("--fault", choices=("camera", "state"), default=None, help="inject this fault in every trial")
+    p.add_argument("--fault", choices=("camera", "state", "planner", "peer"), action="append", default=None,
+                   help="inject this fault (repeat: trial i gets the (i mod n)-th) and judge its documented stop")
+    p.add_argument("--fault-after", type=real(0.0, 600.0, unit="s"), default=0.5, help="seconds after the release [s]")
+    p.add_argument("--lockstep", action="store_true",
+                   help="also run each scene through the lock-stepped experiment (`experiment dodgeball`, same "
+                        "draw and trial seed) and report both side by side")
     p.add_argument("--out", default="out/rehearsal")
     p.add_argument("--json", action="store_true")
 
@@ -306,6 +365,9 @@ def register(reg) -> None:
     p.add_argument("--yes", action="store_true", help="do not ask for confirmation")
     p.add_argument("--pose-source", choices=tuple(s for s in POSE_SOURCES if s != "truth"), default=None,
                    help="robot arena pose (default: pose.source of the config)")
+    p.add_argument("--rehearsal-faults", action="store_true",
+                   help="dress rehearsal only: obey sim-lab's planner-freeze trigger (the loop hangs; the guard "
+                        "must stop the robot)")
     add_foxglove_argument(p)
 
     for name, help_ in (("perception", "camera frames -> perception messages on Zenoh (camera workstation)"),

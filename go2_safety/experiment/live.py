@@ -24,8 +24,9 @@ guard a command (the heartbeat). Safety rules here, besides the pipeline's own:
 * no robot state yet -> a safety zero (the guard holds the robot anyway);
 * ``--duration`` ends the run whether or not a state or a frame ever arrived.
 
-Re-arm: the typed 'yes' (or ``--yes``) arms the guard once the first frame has been
-through the pipeline (its first step compiles and warms up, longer than ``bridge.stale_s``);
+Re-arm: the typed 'yes' (or ``--yes``) arms the guard once the first usable frame has been
+through the pipeline and made a safety field (its first step compiles and warms up, longer than
+``bridge.stale_s``; a gap report of the camera source does not count);
 after a latched stop, Enter on the run terminal (or ``go2-safety rearm``) re-arms. Every event (stops, re-arms, rejected
 messages, source and peer losses, from the guard and from here) goes to the MCAP
 ``/events`` channel. Ctrl-C (SIGINT) and SIGTERM stop the robot before exit.
@@ -148,14 +149,24 @@ def _rearm_on_enter(client, stream, stop: threading.Event) -> None:
             print(f"re-arm refused: {err}", flush=True)
 
 
+def _freeze(t_end: float | None) -> None:
+    """A frozen planner (rehearsal fault): no solution, no heartbeat, until ``t_end`` (or a signal)."""
+    hung = threading.Event()  # never set
+    while t_end is None or time.monotonic() < t_end:
+        hung.wait(0.5 if t_end is None else max(0.0, min(0.5, t_end - time.monotonic())))
+
+
 def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = False,
              duration_s: float | None = None, live=None, pose_source: str | None = None,
-             rearm_input=None) -> int:
+             rearm_input=None, rehearsal_faults: bool = False) -> int:
     """Run until the camera source ends, ``duration_s`` [s] passes, Ctrl-C or an e-stop; returns the exit code.
 
     ``live``: a :class:`go2_safety.liveview.LiveView` fed with the recording's channels.
     ``pose_source``: overrides ``pose.source``.
     ``rearm_input``: a line stream whose lines re-arm the guard (default: the terminal, if any).
+    ``rehearsal_faults``: obey sim-lab's planner-freeze trigger (a put to ``<guard prefix>/sim/freeze_planner``
+    on the guard's session): the loop then hangs, as a stuck solver, and the guard's watchdog must stop
+    the robot (``go2-safety run --rehearsal-faults``, dress rehearsals only; off, nothing is subscribed).
     """
     from bridge.events import EventLog
     from bridge.guard_client import GuardClient
@@ -201,6 +212,13 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         if rearm_input is not None:
             threading.Thread(target=_rearm_on_enter, args=(client, rearm_input, stop_input), daemon=True).start()
             print("after a stop: press Enter to re-arm", flush=True)
+        freeze, freeze_sub = threading.Event(), None
+        if rehearsal_faults:
+            from go2_safety.experiment.simlab_faults import FREEZE_KEY
+
+            key = f"{cfg.bridge.guard.prefix.strip('/')}/{FREEZE_KEY}"
+            freeze_sub = client.session.declare_subscriber(key, lambda _s: freeze.set())
+            log.warning("rehearsal faults on: a put to %s freezes this planner (dress rehearsals only)", key)
         robot_pose = LivePose(cfg, client, pose_source).start()
         rec = (AnnotatedRecorder(out if cfg.recording.enabled else None, cfg, controller, {"mode": "live"}, live=live)
                if cfg.recording.enabled or live is not None else None)
@@ -211,6 +229,11 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         t_end = None if duration_s is None else time.monotonic() + duration_s  # from the first control step
         try:
             while t_end is None or time.monotonic() < t_end:
+                if freeze.is_set():  # rehearsal fault: the planner hangs (no command, no heartbeat)
+                    events.emit("fault_injected", "planner_freeze", "rehearsal fault: the planner froze", t=client.clock.now())
+                    log.warning("rehearsal fault: the planner froze")
+                    _freeze(t_end)
+                    break
                 raw = feed.get(POLL_S if t_end is None else max(0.0, min(POLL_S, t_end - time.monotonic())))
                 now = client.clock.now()
                 if raw is not None:
@@ -225,7 +248,9 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
                         cmd.timings_ms["pose"] = robot_pose.last_ms
                         cmd.timings_ms["total"] = cmd.timings_ms.get("total", 0.0) + robot_pose.last_ms
                         u, hold = (float(cmd.u[0]), float(cmd.u[1])), not cmd.fresh
-                        if not armed:  # the first frame went through the pipeline (warm): arm the guard
+                        # the first usable frame went through the whole pipeline (warm: segmenter built, kernels
+                        # compiled, a safety field made), not a gap report: arm the guard
+                        if not armed and pipeline.field is not None:
                             print(client.rearm("run (operator confirmed)"), flush=True)
                             armed = True
                         if rec is not None:
@@ -267,6 +292,8 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         finally:
             client.stop("run ended")
             stop_input.set()
+            if freeze_sub is not None:
+                freeze_sub.undeclare()
             source.close()
             robot_pose.close()
             if rec is not None:
