@@ -102,20 +102,17 @@ class Observer:
         # two sessions, so that this observer never bridges the robot's and the guard's sides
         self.sessions = [zenoh.open(session_config(b, listen=(), connect=ep, mode="peer", what="test observer"))
                          for ep in (tuple(b.connect), tuple(b.guard.connect))]
-        self.commands: list = []  # (receipt [s, monotonic], vx, vy, hold) of run's commands to the guard
+        self.status: dict | None = None  # the guard's newest status (its clock "t" [s], "commands", ...)
         p = b.guard.prefix.strip("/")
         self._subs = [self.sessions[0].declare_subscriber(resolve_keys(b).state, self._on_state),
                       self.sessions[1].declare_subscriber(f"{p}/events", self._on_event),
-                      self.sessions[1].declare_subscriber(f"{p}/command", self._on_command)]
+                      self.sessions[1].declare_subscriber(f"{p}/status", self._on_status)]
         self.trigger = self.sessions[0].declare_publisher(f"{p}/sim/fault")  # the Zenoh trigger keys
         self.release = self.sessions[0].declare_publisher(f"{p}/sim/release")
 
-    def _on_command(self, sample) -> None:
-        from bridge.guard_wire import decode_command
-
-        c = decode_command(sample.payload.to_bytes())
+    def _on_status(self, sample) -> None:
         with self._cond:
-            self.commands.append((time.monotonic(), c.vx, c.vy, c.hold))
+            self.status = json.loads(sample.payload.to_bytes())
             self._cond.notify_all()
 
     def _on_state(self, sample) -> None:

@@ -75,18 +75,17 @@ def test_config_check_validates_the_prompts_on_the_scene(capsys):
 def test_two_process_dry_run_dodges_records_and_ends_with_stopmove(tmp_path):
     cfg_path, cfg = write_live_config(tmp_path)
     obs = Observer(cfg)
-    sim = start_sim_lab(cfg_path, tmp_path, "--release", "zenoh", "--after-release", "120")
+    sim = start_sim_lab(cfg_path, tmp_path, "--release-after", "0.5", "--after-release", "120")
     run = start_run(cfg_path, tmp_path)
     try:
-        # run has armed the guard and streams fresh commands: release the ball (the Zenoh trigger key)
-        assert obs.wait(lambda: sum(not c[3] for c in obs.commands) >= 20, START_S), "run never streamed\n" + logs(tmp_path)
-        t_rel = time.monotonic()
-        obs.release.put(b"")
-        # the robot holds its start (the goal) until the ball comes: a command of > 0.3 m/s is a dodge;
-        # else run's commands for 6 s after the release (its loop sends one per frame and per 5 ms)
-        dodge = lambda c: c[0] > t_rel and math.hypot(c[1], c[2]) > 0.3 and not c[3]  # noqa: E731
-        obs.wait(lambda: sum(map(dodge, obs.commands)) >= 3 or obs.commands[-1][0] - t_rel > 6.0, START_S)
+        # run armed the guard, which streams: sim-lab releases the ball 0.5 s later
+        resumed = lambda: [ev for _, ev in obs.events if ev.kind == "resume"]  # noqa: E731
+        assert obs.wait(lambda: bool(resumed()), START_S), "the guard never streamed\n" + logs(tmp_path)
+        t0 = resumed()[0].t
+        # the ball comes ~1.2 s after the release: let the guard (its status, on its clock) see 8 s of run
+        assert obs.wait(lambda: obs.status is not None and obs.status["t"] - t0 > 8.0, 120), logs(tmp_path)
     finally:
+        t_end = time.time()
         verdict, rc = finish(sim, run, tmp_path, sim_first=False)  # run first (Ctrl-C): its StopMove reaches the robot
         obs.close()
     assert rc == 0, logs(tmp_path)
@@ -101,6 +100,8 @@ def test_two_process_dry_run_dodges_records_and_ends_with_stopmove(tmp_path):
     assert min(c["stamp"] for c in dodge) >= verdict["release_wall"] - 0.05, "a dodge before the ball came"
     truth = [m.message for m in read_messages(tmp_path / "truth.mcap", "/truth/ground_truth")]
     assert truth and truth[-1]["t_since_release"] is not None
-    # the run ended (Ctrl-C) with Move(0,0,0) + StopMove through the guard: the last request the
-    # simulated robot received is StopMove, and it stands still
-    assert verdict["last_request"] == "StopMove" and verdict["final_speed_mps"] < 0.05
+    # the run ended (Ctrl-C) with Move(0,0,0) + StopMove through the guard (sim-lab's verdict is taken
+    # before its own guard shuts down): after the Ctrl-C the robot received StopMove and no non-zero
+    # Move, and it stands still
+    assert verdict["last_stop_move_wall"] > t_end and (verdict["last_move_wall"] or 0.0) < verdict["last_stop_move_wall"]
+    assert verdict["final_speed_mps"] < 0.05

@@ -25,8 +25,8 @@ guard a command (the heartbeat). Safety rules here, besides the pipeline's own:
 * ``--duration`` ends the run whether or not a state or a frame ever arrived.
 
 Re-arm: the typed 'yes' (or ``--yes``) arms the guard once the first usable frame has been
-through the pipeline and made a safety field (its first step compiles and warms up, longer than
-``bridge.stale_s``; a gap report of the camera source does not count);
+through the pipeline (its first step compiles and warms up, longer than ``bridge.stale_s``; a
+gap report of the camera source, an empty frame, does not count);
 after a latched stop, Enter on the run terminal (or ``go2-safety rearm``) re-arms. Every event (stops, re-arms, rejected
 messages, source and peer losses, from the guard and from here) goes to the MCAP
 ``/events`` channel. Ctrl-C (SIGINT) and SIGTERM stop the robot before exit.
@@ -248,9 +248,9 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
                         cmd.timings_ms["pose"] = robot_pose.last_ms
                         cmd.timings_ms["total"] = cmd.timings_ms.get("total", 0.0) + robot_pose.last_ms
                         u, hold = (float(cmd.u[0]), float(cmd.u[1])), not cmd.fresh
-                        # the first usable frame went through the whole pipeline (warm: segmenter built, kernels
-                        # compiled, a safety field made), not a gap report: arm the guard
-                        if not armed and pipeline.field is not None:
+                        # the first usable frame went through the pipeline (warm: segmenter built, kernels
+                        # compiled), not a gap report of the source (an empty frame, no work done): arm the guard
+                        if not armed and getattr(pipeline.last_perception, "ok", False):
                             print(client.rearm("run (operator confirmed)"), flush=True)
                             armed = True
                         if rec is not None:

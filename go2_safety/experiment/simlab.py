@@ -26,6 +26,7 @@ loopback TCP proxy (:class:`bridge.faultproxy.TcpProxy`) for the peer loss.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -171,6 +172,8 @@ class SimLabResult:
     last_request: str | None = None
     faults: list[dict] = field(default_factory=list)
     final_speed_mps: float = 0.0
+    last_move_wall: float | None = None          # Unix time [s] the robot received its last non-zero Move
+    last_stop_move_wall: float | None = None     # ... its last StopMove
 
     @property
     def success(self) -> bool:
@@ -263,10 +266,13 @@ class SimLab:
         move = parse_move(req) if api == Api.MOVE else None
         if api == Api.MOVE:
             self.result.moves_received += 1
-            if self._guard is None and self._streaming_since is None and move is not None and any(move):
-                self._streaming_since = time.monotonic()  # no guard here: the first non-zero Move
+            if move is not None and any(move):
+                self.result.last_move_wall = time.time()
+                if self._guard is None and self._streaming_since is None:
+                    self._streaming_since = time.monotonic()  # no guard here: the first non-zero Move
         elif api == Api.STOP_MOVE:
             self.result.stop_moves_received += 1
+            self.result.last_stop_move_wall = time.time()
         self.result.last_request = {Api.MOVE: "Move", Api.STOP_MOVE: "StopMove"}.get(api, str(api))
         if self.watch is not None:
             self.watch.on_request(api, move, time.monotonic())
@@ -312,6 +318,7 @@ class SimLab:
 
     # --- the camera and the judge -------------------------------------------------------
     def run(self) -> SimLabResult:
+        """Render, publish, judge until the window ends; returns the verdict as it ended (a copy)."""
         from go2_safety.recording import Recorder
         from perception.sources.zenoh import encode_compressed_image
 
@@ -389,6 +396,8 @@ class SimLab:
             log.warning("sim-lab: interrupted")
         finally:
             res.faults = self.watch.report()
+            # the verdict as the window ended (what sim-lab's own shutdown, its guard's final stop, sends is not in it)
+            res = dataclasses.replace(res, faults=list(res.faults))
             if rec is not None:
                 rec.write_json("/truth/verdict", time.time(), res.as_dict())
                 rec.close()
