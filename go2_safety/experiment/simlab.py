@@ -93,7 +93,7 @@ def scene_frame(cfg: Config, scenario: ScenarioConfig) -> bytes:
 def check_scene_prompts(cfg: Config, scenario: ScenarioConfig, scene: str = "this scene") -> None:
     """Refuse a live config whose prompts or ramp polygon were not derived for ``scenario``.
 
-    The experiment derives them per scene draw (``perception.simscene.configure_for_scenario``:
+    The experiment derives them per scene draw (``go2_safety.scene.operator.configure_for_scenario``:
     the held ball is the positive prompt, so they change with the release height and the ramp);
     ``run`` learns its colours from its first frame at those pixels. Checks that ``cfg`` holds
     exactly that derivation and that the prompt segmenter accepts it on the scene's first frame
@@ -101,7 +101,7 @@ def check_scene_prompts(cfg: Config, scenario: ScenarioConfig, scene: str = "thi
     the fix (``sim-lab --seed N --write-config PATH``)."""
     from go2_safety.errors import ConfigError
     from perception.pipeline import check_prompts
-    from perception.simscene import configure_for_scenario
+    from go2_safety.scene.operator import configure_for_scenario
 
     want, have = configure_for_scenario(cfg, scenario).perception, cfg.perception
     fix = (f"write the live config for {scene} with `go2-safety sim-lab --scenario ... --seed N --write-config "
