@@ -58,17 +58,21 @@ def start_sim_lab(cfg_path: Path, tmp: Path, *args: str) -> subprocess.Popen:
                             stderr=open(tmp / "sim-lab.log", "w"), text=True)
 
 
-def start_run(cfg_path: Path, tmp: Path, *args: str) -> subprocess.Popen:
+def start_run(cfg_path: Path, tmp: Path, obs: "Observer", *args: str) -> subprocess.Popen:
+    """``run`` once sim-lab's guard is up (its status reaches ``obs``), as an operator starts it."""
+    assert obs.wait(lambda: obs.status is not None, START_S), "sim-lab's guard never came up\n" + logs(tmp)
     return subprocess.Popen([*EXE, "run", "--config", str(cfg_path), "--yes", "--duration", str(START_S + 120), *args],
                             cwd=ROOT, stdin=subprocess.DEVNULL, stdout=open(tmp / "run.log", "w"),
                             stderr=subprocess.STDOUT)
 
 
-def finish(sim: subprocess.Popen, run: subprocess.Popen, tmp: Path, sim_first: bool = True) -> tuple[dict, int]:
+def finish(sim: subprocess.Popen, run: subprocess.Popen | None, tmp: Path, sim_first: bool = True) -> tuple[dict, int]:
     """End both (sim-lab first: its judged window is over; else run first, as Ctrl-C, so its final stop
     reaches the robot), return (sim-lab's verdict, run's exit code)."""
     procs = (sim, run) if sim_first else (run, sim)
     for p in procs:
+        if p is None:  # run never started
+            continue
         if p.poll() is None:
             p.send_signal(signal.SIGINT if p is run else signal.SIGTERM)
         try:
@@ -79,7 +83,7 @@ def finish(sim: subprocess.Popen, run: subprocess.Popen, tmp: Path, sim_first: b
     out = sim.stdout.read()
     lines = out.strip().splitlines()
     assert lines, "sim-lab printed no verdict; its log: " + (tmp / "sim-lab.log").read_text()[-3000:]
-    return json.loads(lines[-1]), run.returncode
+    return json.loads(lines[-1]), None if run is None else run.returncode
 
 
 def logs(tmp: Path) -> str:

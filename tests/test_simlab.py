@@ -75,9 +75,9 @@ def test_config_check_validates_the_prompts_on_the_scene(capsys):
 def test_two_process_dry_run_dodges_records_and_ends_with_stopmove(tmp_path):
     cfg_path, cfg = write_live_config(tmp_path)
     obs = Observer(cfg)
-    sim = start_sim_lab(cfg_path, tmp_path, "--release-after", "0.5", "--after-release", "120")
-    run = start_run(cfg_path, tmp_path)
+    sim, run = start_sim_lab(cfg_path, tmp_path, "--release-after", "0.5", "--after-release", "120"), None
     try:
+        run = start_run(cfg_path, tmp_path, obs)
         # run armed the guard, which streams: sim-lab releases the ball 0.5 s later
         resumed = lambda: [ev for _, ev in obs.events if ev.kind == "resume"]  # noqa: E731
         assert obs.wait(lambda: bool(resumed()), START_S), "the guard never streamed\n" + logs(tmp_path)
@@ -98,8 +98,21 @@ def test_two_process_dry_run_dodges_records_and_ends_with_stopmove(tmp_path):
     dodge = [c for c in cmds if c["speed"] > 0.3]
     assert dodge, f"no avoidance command: peak {max(c['speed'] for c in cmds):.3f} m/s\n" + logs(tmp_path)
     assert min(c["stamp"] for c in dodge) >= verdict["release_wall"] - 0.05, "a dodge before the ball came"
-    truth = [m.message for m in read_messages(tmp_path / "truth.mcap", "/truth/ground_truth")]
-    assert truth and truth[-1]["t_since_release"] is not None
+    truth = list(read_messages(tmp_path / "truth.mcap", "/truth/ground_truth"))
+    assert truth and truth[-1].message["t_since_release"] is not None
+    # the world runs on the wall clock, as the robot does, however late sim-lab's loop runs (it did
+    # not: after a stall it stepped one frame interval per loop, and the ball raced the robot): world
+    # time since the release keeps to wall time, and over any 0.5 s of wall time the ball moves no
+    # faster than the ramp can make it (2.94 m/s)
+    rel = [m for m in truth if m.message["t_since_release"] is not None]
+    world = np.array([m.message["world_t"] for m in rel])
+    wall = np.array([m.message["wall"] for m in rel])  # Unix time of the loop step the world was stepped to
+    assert np.abs((world - world[0]) - (wall - wall[0])).max() < 0.05
+    ball = np.array([m.message["ball_position"][:2] for m in rel])
+    j = np.searchsorted(wall, wall + 0.5)
+    ok = j < len(wall)
+    speed = np.linalg.norm(ball[j[ok]] - ball[ok], axis=1) / (wall[j[ok]] - wall[ok])
+    assert speed.max() < 3.1, f"the ball moved at {speed.max():.1f} m/s of wall time"
     # the run ended (Ctrl-C) with Move(0,0,0) + StopMove through the guard (sim-lab's verdict is taken
     # before its own guard shuts down): after the Ctrl-C the robot received StopMove and no non-zero
     # Move, and it stands still

@@ -56,9 +56,9 @@ def test_fault_ends_in_the_documented_stop(tmp_path, kind, how):
     if how == "flag":
         sim_args += [FLAG[kind], "0.2"]
     obs = Observer(cfg)
-    sim = start_sim_lab(cfg_path, tmp_path, *sim_args)
-    run = start_run(cfg_path, tmp_path, *(["--rehearsal-faults"] if kind == "planner" else []))
+    sim, run = start_sim_lab(cfg_path, tmp_path, *sim_args), None
     try:
+        run = start_run(cfg_path, tmp_path, obs, *(["--rehearsal-faults"] if kind == "planner" else []))
         if how == "zenoh":
             assert obs.wait(lambda: obs.speed > 0.3, START_S), "the robot never walked\n" + logs(tmp_path)
             obs.trigger.put(kind.encode())

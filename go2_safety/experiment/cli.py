@@ -16,6 +16,7 @@ from go2_safety.experiment.pipeline import CONTROLLERS
 from go2_safety.liveview import add_foxglove_argument, open_live_view
 
 DEFAULT_RECORDING = "data/recordings/dodgeball_seed0.mcap"
+READY_LINE = "sim-lab: ready"  #: sim-lab's first stdout line once it serves (the verdict is the last)
 _ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SCENARIO = _ROOT / "configs" / "scenarios" / "dodgeball.yaml"
 
@@ -217,6 +218,7 @@ def _sim_lab(args: argparse.Namespace) -> int:
                          planner_freeze_after_s=args.freeze_planner_after, peer_drop_after_s=args.drop_peer_after,
                          droppable_link=args.droppable_link)
     with SimLab(cfg, sc, opts, guard=not args.no_guard, scene=scene) as lab:
+        print(READY_LINE, flush=True)  # robot, guard, mocap and camera are up: start `run` now
         res = lab.run()
     if args.json:
         print(json.dumps(res.as_dict()))

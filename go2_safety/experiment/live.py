@@ -24,9 +24,10 @@ guard a command (the heartbeat). Safety rules here, besides the pipeline's own:
 * no robot state yet -> a safety zero (the guard holds the robot anyway);
 * ``--duration`` ends the run whether or not a state or a frame ever arrived.
 
-Re-arm: the typed 'yes' (or ``--yes``) arms the guard once the first usable frame has been
-through the pipeline (its first step compiles and warms up, longer than ``bridge.stale_s``; a
-gap report of the camera source, an empty frame, does not count);
+Re-arm: the typed 'yes' (or ``--yes``) arms the guard once the pipeline has solved ``WARM_FRAMES``
+frames in a row (its first steps compile and warm up its stages, the warm-started solve included,
+longer than ``bridge.stale_s``; a gap report of the camera source, or a frame that went stale
+before the planner ran, does not count);
 after a latched stop, Enter on the run terminal (or ``go2-safety rearm``) re-arms. Every event (stops, re-arms, rejected
 messages, source and peer losses, from the guard and from here) goes to the MCAP
 ``/events`` channel. Ctrl-C (SIGINT) and SIGTERM stop the robot before exit.
@@ -51,6 +52,7 @@ from go2_safety.experiment.pipeline import Pipeline
 log = logging.getLogger(__name__)
 
 POLL_S = 0.005  #: longest wait for a frame before the loop re-checks the camera and beats [s]
+WARM_FRAMES = 3  #: frames solved in a row before run arms the guard (the first ones compile and warm up) [-]
 EVENT_SCHEMA = "go2_safety.Event"
 
 
@@ -226,7 +228,7 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         wall_offset = time.time() - time.monotonic()
         feed = FrameFeed(source).start()
         u, hold = (0.0, 0.0), True
-        had_field, lost, armed = False, False, False
+        had_field, lost, armed, solved = False, False, False, 0
         t_end = None if duration_s is None else time.monotonic() + duration_s  # from the first control step
         try:
             while t_end is None or time.monotonic() < t_end:
@@ -249,9 +251,11 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
                         cmd.timings_ms["pose"] = robot_pose.last_ms
                         cmd.timings_ms["total"] = cmd.timings_ms.get("total", 0.0) + robot_pose.last_ms
                         u, hold = (float(cmd.u[0]), float(cmd.u[1])), not cmd.fresh
-                        # the first usable frame went through the pipeline (warm: segmenter built, kernels
-                        # compiled), not a gap report of the source (an empty frame, no work done): arm the guard
-                        if not armed and getattr(pipeline.last_perception, "ok", False):
+                        # WARM_FRAMES frames in a row that the whole pipeline solved (warm: segmenter built,
+                        # perception, Poisson and planner kernels compiled, the warm-started solve too), not a
+                        # gap report of the source nor a frame that went stale while it compiled: arm the guard
+                        solved = solved + 1 if cmd.fresh else 0
+                        if not armed and solved >= WARM_FRAMES:
                             print(client.rearm("run (operator confirmed)"), flush=True)
                             armed = True
                         if rec is not None:

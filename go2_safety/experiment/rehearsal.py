@@ -118,9 +118,11 @@ def rehearse(cfg: Config, scenario: ScenarioConfig, trials: int, seed: int, out_
         t0 = time.monotonic()
         with open(d / "sim-lab.log", "w") as sim_log, open(d / "run.log", "w") as run_log:
             sim = subprocess.Popen(sim_cmd, stdout=subprocess.PIPE, stderr=sim_log, text=True)
+            first = _first_line(sim, 120.0)  # sim-lab is up (its guard answers) before run looks for it
             run = subprocess.Popen(run_cmd, stdin=subprocess.DEVNULL, stdout=run_log, stderr=run_log)
             try:
                 sim_out, _ = sim.communicate(timeout=sim_timeout + 60.0)
+                sim_out = first + sim_out
             except subprocess.TimeoutExpired:
                 sim.kill()
                 sim_out, _ = sim.communicate()
@@ -169,6 +171,17 @@ def rehearse(cfg: Config, scenario: ScenarioConfig, trials: int, seed: int, out_
         summary["lockstep_command"] = (f"go2-safety experiment dodgeball --controller {controller} --trials {trials} "
                                        f"--seed {seed} --no-record")
     return summary
+
+
+def _first_line(proc: subprocess.Popen, timeout: float) -> str:
+    """The first stdout line of ``proc`` (sim-lab's ready line), waiting at most ``timeout`` [s]; '' if none."""
+    import threading
+
+    got: list[str] = []
+    t = threading.Thread(target=lambda: got.append(proc.stdout.readline()), daemon=True)
+    t.start()
+    t.join(timeout)
+    return got[0] if got else ""
 
 
 def _fault_row(f: dict) -> dict:

@@ -337,10 +337,10 @@ class SimLab:
         if threading.current_thread() is threading.main_thread():  # SIGTERM ends it like Ctrl-C (verdict kept)
             signal.signal(signal.SIGTERM, _raise_interrupt)
         timed = opt.timed_faults()
-        next_t, t_rel = t0, None
+        next_t, t_rel, t_world = t0, None, None
         try:
             while True:
-                now = time.monotonic()
+                now, now_wall = time.monotonic(), time.time()
                 if opt.timeout_s is not None and now - t0 >= opt.timeout_s:
                     log.warning("sim-lab: timeout after %.1f s", opt.timeout_s)
                     break
@@ -364,7 +364,16 @@ class SimLab:
                         self.inject(kind, since, "timer")
                 tr = self._sim.truth()
                 world.set_robot_pose((tr.x, tr.y, tr.yaw))
-                state = world.step(dt) if t_rel is not None else world.state()
+                # the world follows the wall clock, as the robot does, however late this loop runs (a loaded
+                # host): after a stall it steps the time missed, judged per frame interval, not one dt per loop
+                steps: list = []  # (state, seconds since the release)
+                if t_rel is not None:
+                    t_world = t_rel if t_world is None else t_world
+                    n = math.ceil((now - t_world) / dt - 1e-9) if now > t_world else 0
+                    steps = [(world.step((now - t_world) / n), t_world + (k + 1) * (now - t_world) / n - t_rel)
+                             for k in range(n)]
+                    t_world = max(t_world, now)
+                state = steps[-1][0] if steps else world.state()
                 drop_cam = self.watch.injected("camera")
                 if not drop_cam:
                     wall = time.time()
@@ -374,23 +383,28 @@ class SimLab:
                 speed = float(math.hypot(tr.vx, tr.vy))
                 res.final_speed_mps = speed
                 self.watch.on_truth(speed, time.monotonic())
-                ball = state.ball_position[:2] if state.ball_phase in ("floor", "stopped", "ramp") else None
-                chk = check_truth(since or 0.0, (tr.x, tr.y, tr.yaw), ball, sc.ball.radius, L, W, sc.safe_region)
-                if t_rel is not None:
+                chk = None
+                for st, t_st in steps or [(state, None)]:
+                    ball = st.ball_position[:2] if st.ball_phase in ("floor", "stopped", "ramp") else None
+                    chk = check_truth(t_st or 0.0, (tr.x, tr.y, tr.yaw), ball, sc.ball.radius, L, W, sc.safe_region)
+                    if t_st is None:
+                        continue
                     res.min_clearance_m = min(res.min_clearance_m, chk.ball_clearance)
                     res.min_region_margin_m = min(res.min_region_margin_m, chk.region_margin)
                     if chk.ball_clearance <= 0.0 and res.collision_t is None:
-                        res.collision_t = since
+                        res.collision_t = t_st
                     if chk.region_margin < 0.0 and res.left_region_t is None:
-                        res.left_region_t = since
+                        res.left_region_t = t_st
                 if rec is not None:
                     rec.write_json("/truth/ground_truth", time.time(), {
-                        "t_since_release": since, "robot_pose": [tr.x, tr.y, tr.yaw],
+                        "t_since_release": since, "wall": now_wall, "world_t": float(state.t), "world_steps": len(steps),
+                        "robot_pose": [tr.x, tr.y, tr.yaw],
                         "robot_velocity": [tr.vx, tr.vy],
                         "ball_position": state.ball_position.tolist(), "ball_velocity": state.ball_velocity.tolist(),
                         "ball_phase": state.ball_phase, "clearance_m": _finite(chk.ball_clearance),
                         "region_margin_m": _finite(chk.region_margin), "camera_published": not drop_cam})
-                next_t += dt
+                # behind (a stall): the frames missed are dropped, as a camera drops what it could not take
+                next_t = max(next_t + dt, time.monotonic())
                 time.sleep(max(0.0, next_t - time.monotonic()))
         except KeyboardInterrupt:
             log.warning("sim-lab: interrupted")
