@@ -122,6 +122,31 @@ def test_drift_monitor_warns_once_per_period(caplog):
 
 
 # --- tracker -----------------------------------------------------------------------------------
+def test_polled_sources_read_on_demand_and_extrapolate():
+    """Truth and registered odometry are read when asked: pose at the sample's stamp, then
+    extrapolated with the sample's velocity (odometry's: rotated into the arena by the registration)."""
+    from bridge.codec import RobotState
+    from go2_safety.pose.odometry import OdometryPoseSource
+    from go2_safety.pose.sources import TruthPoseSource
+
+    truth = TruthPoseSource(lambda: (2.0, 0.5, 0.6, 0.1)).start()
+    p = truth.pose_at(2.0)
+    assert (p.stamp, p.x, p.y, p.yaw, p.source) == (2.0, 0.5, 0.6, 0.1, "truth")
+
+    class Link:  # what OdometryPoseSource reads of a Go2Link: the newest state and its receipt time
+        state = None
+
+        def latest_state_stamped(self):
+            return (self.state, None if self.state is None else 5.0)
+
+    link = Link()
+    odo = OdometryPoseSource(link, Registration(1.0, 2.0, math.pi / 2))
+    assert odo.pose_at(5.0) is None  # no state yet
+    link.state = RobotState(stamp=0.0, x=1.0, y=0.0, yaw=0.0, vx=0.4, vy=0.0, yaw_speed=0.0)
+    p = odo.pose_at(5.05)  # odometry (1, 0) is arena (1, 3) after a quarter turn; vx 0.4 becomes vy 0.4
+    assert (p.x, p.y, p.yaw) == pytest.approx((1.0, 3.0 + 0.4 * 0.05, math.pi / 2))
+
+
 def test_tracker_extrapolates_constant_velocity_exactly():
     tr = PoseTracker(max_extrapolation_s=0.1)
     for k in range(3):

@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from go2_safety.errors import ConfigError, InputError
-from go2_safety.pose.types import PoseSample, PoseTracker
+from go2_safety.pose.types import PolledPoseSource, PoseSample
 
 log = logging.getLogger(__name__)
 
@@ -102,32 +102,22 @@ def fit_pose(odom_pose, arena_pose) -> Registration:
     return Registration(xa - (c * xo - s * yo), ya - (s * xo + c * yo), yaw, 0.0, "aruco", 1)
 
 
-class OdometryPoseSource:
+class OdometryPoseSource(PolledPoseSource):
     """The link's newest SportModeState_ through a :class:`Registration`, stamped on receipt."""
 
     name = "odometry"
 
     def __init__(self, link, registration: Registration, max_extrapolation_s: float = 0.1) -> None:
+        super().__init__(max_extrapolation_s)
         self.link, self.registration = link, registration
-        self.tracker = PoseTracker(max_extrapolation_s)
 
-    def start(self) -> "OdometryPoseSource":
-        return self
-
-    def on_frame(self, stamp: float, image) -> None:
-        return None
-
-    def pose_at(self, t: float) -> PoseSample | None:
+    def sample(self) -> PoseSample | None:
         state, rx = self.link.latest_state_stamped()
         if state is None or rx is None:
             return None
         x, y, yaw = self.registration.apply(state.x, state.y, state.yaw)
         vx, vy = self.registration.rotate(state.vx, state.vy)
-        self.tracker.update(PoseSample(rx, x, y, yaw, self.name, vx, vy, state.yaw_speed))
-        return self.tracker.at(t)
-
-    def close(self) -> None:
-        return None
+        return PoseSample(rx, x, y, yaw, self.name, vx, vy, state.yaw_speed)
 
 
 class DriftMonitor:

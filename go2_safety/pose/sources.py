@@ -12,31 +12,21 @@ from collections.abc import Callable
 
 from go2_safety.config import Config
 from go2_safety.errors import ConfigError
-from go2_safety.pose.types import PoseSample, PoseTracker
+from go2_safety.pose.types import PolledPoseSource, PoseSample
 
 
-class TruthPoseSource:
+class TruthPoseSource(PolledPoseSource):
     """The simulator's exact pose (``truth``): the perfect-pose baseline; refused on a real robot."""
 
     name = "truth"
 
     def __init__(self, truth_fn: Callable[[], tuple[float, float, float, float]], max_extrapolation_s: float = 0.1) -> None:
+        super().__init__(max_extrapolation_s)
         self.truth_fn = truth_fn  # -> (t [s], x [m], y [m], yaw [rad])
-        self.tracker = PoseTracker(max_extrapolation_s)
 
-    def start(self) -> "TruthPoseSource":
-        return self
-
-    def on_frame(self, stamp: float, image) -> None:
-        return None
-
-    def pose_at(self, t: float) -> PoseSample | None:
+    def sample(self) -> PoseSample:
         ts, x, y, yaw = self.truth_fn()
-        self.tracker.update(PoseSample(ts, x, y, yaw, self.name))
-        return self.tracker.at(t)
-
-    def close(self) -> None:
-        return None
+        return PoseSample(ts, x, y, yaw, self.name)
 
 
 class _Passive:

@@ -105,3 +105,35 @@ class PoseTracker:
         """now - stamp of the newest sample [s] (inf before the first)."""
         last = self.latest()
         return math.inf if last is None else now - last.stamp
+
+
+class PolledPoseSource:
+    """A pose source read when the pipeline asks for a pose, with nothing running in the
+    background (the simulator's truth, the robot's odometry): a subclass sets ``name`` and
+    gives :meth:`sample`; :meth:`pose_at` feeds it to the ``tracker`` and extrapolates."""
+
+    name = ""
+
+    def __init__(self, max_extrapolation_s: float = 0.1) -> None:
+        self.tracker = PoseTracker(max_extrapolation_s)
+
+    def sample(self) -> PoseSample | None:
+        """The newest pose (stamped [s]), or None when there is none yet."""
+        raise NotImplementedError
+
+    def start(self) -> "PolledPoseSource":
+        return self
+
+    def on_frame(self, stamp: float, image) -> None:
+        return None
+
+    def pose_at(self, t: float) -> PoseSample | None:
+        """The newest sample, extrapolated to t [s]; None while :meth:`sample` has none."""
+        s = self.sample()
+        if s is None:
+            return None
+        self.tracker.update(s)
+        return self.tracker.at(t)
+
+    def close(self) -> None:
+        return None
