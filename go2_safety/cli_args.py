@@ -10,10 +10,12 @@ that fills them (:func:`prepare_out_file`, :func:`prepare_out_dir`).
 from __future__ import annotations
 
 import argparse
+import json
+import logging
 import math
 import os
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 from go2_safety.errors import InputError
@@ -118,3 +120,22 @@ def plot_suffixes() -> tuple[str, ...]:
     from matplotlib.backend_bases import FigureCanvasBase
 
     return tuple(sorted(f".{k}" for k in FigureCanvasBase.get_supported_filetypes()))
+
+
+def save_figure(out: Path, name: str, data: dict, plot: Callable[[Path], object]) -> Path:
+    """Write a figure's numbers to ``out/name.json`` and ``plot(out/name.png)``; returns the PNG's path."""
+    png, numbers = out / f"{name}.png", out / f"{name}.json"
+    numbers.write_text(json.dumps(data) + "\n", encoding="utf-8")
+    plot(png)
+    logging.getLogger(__name__).info("wrote %s and %s", png, numbers)
+    return png
+
+
+def print_result(result: Mapping, as_json: bool, line: str = "{k}: {v}") -> None:
+    """Print a command's result: one JSON object (``--json``), else ``line`` formatted with each
+    key ``k`` and value ``v`` (e.g. ``"{k:>14}: {v}"``)."""
+    if as_json:
+        print(json.dumps(result))
+        return
+    for k, v in result.items():
+        print(line.format(k=k, v=v))

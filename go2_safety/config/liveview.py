@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator
 
 from go2_safety.config._base import PositiveFloat, Section
@@ -13,6 +15,16 @@ class LiveViewConfig(Section):
                                         "thread; when full the oldest is dropped and counted [-]")
     client_backlog: int = Field(256, ge=1, le=100_000,
                                 description="messages the server holds per client before dropping the oldest [-]")
+    publish_period_s: float = Field(0.03, ge=0.0, le=1.0,
+                                    description="the publisher thread is woken at most this often; the frames "
+                                                "in between go out together (each wake-up of the publisher and of "
+                                                "the server's threads costs ~0.1 ms CPU on a loaded machine; the "
+                                                "view shows a frame up to this much later) [s]")
+    build_without_file: Literal["loop", "publisher"] = Field(
+        "loop", description="with no MCAP file (--no-record), where a subscribed channel's messages are built: "
+                            "'loop' (on the control loop's thread, after the command) or 'publisher' (on the live "
+                            "view's thread, from references the loop hands over; it holds the GIL ~1.3 ms per frame "
+                            "while the loop runs, which measured worse for frame -> command)")
     max_rate_hz: dict[str, PositiveFloat] = Field(
         default_factory=lambda: {"foxglove.Grid": 10.0},
         description="per-channel rate limit of the live view [Hz], keyed by topic ('/safety/h') or schema name "
