@@ -183,7 +183,8 @@ def run_bench(repeats: int = 15) -> dict[str, object]:
     result["forcing"] = PoissonConfig().forcing
     result["gpu_warm_median_ms"] = gpu_warm_ms(repeats)
     result["grid_240"] = bench_case(0.015, max(3, repeats // 3), 1)
-    result["solver"] = "multigrid-preconditioned CG (float64), V(2,2) red-black Gauss-Seidel V-cycle in float32, numba, 1 thread"
+    result["solver"] = ("multigrid-preconditioned CG (float32 vectors, float64 dot products), V(2,2) red-black "
+                        "Gauss-Seidel V-cycle in float32, numba, 1 thread")
     result["device"] = "cpu"
     result["cpu_count"] = os.cpu_count()
     result["load_avg_1min"] = round(os.getloadavg()[0], 2)
