@@ -12,12 +12,19 @@ What the control loop's thread does (the hand-off, nothing else):
 - :meth:`LiveView.offer` (a recorder that writes a file: the message's bytes exist already,
   the file needs them) appends a reference to those bytes to a bounded deque, unless the
   channel is open and no client subscribes to it (then nothing is handed off at all);
-- :meth:`LiveView.defer` (a recorder without a file, e.g. ``--no-record``: nothing is
-  serialised for a file) appends a call and references to the frame's already existing
-  objects (JPEG bytes, pose, command, perception result, h field); the messages are built
-  and serialised on the publisher thread, and only for channels a client subscribes to;
+- with no file (``--no-record``) a recorder asks :meth:`wants` first and builds nothing for a
+  channel no client subscribes to (or that its rate limit would drop); what it does build it
+  builds on the loop thread after the command, by default. :meth:`LiveView.defer` is the
+  other way (``liveview.build_without_file: publisher``; ``sim-go2`` uses it): the loop
+  appends a call and references to the frame's existing objects (JPEG bytes, pose, command,
+  perception result, h field: fresh or read-only per frame) and the messages are built on the
+  publisher thread. It is not the default because building a frame's messages is ~1.3 ms of
+  Python that holds the GIL, and on the publisher thread it holds it while the loop runs:
+  ``bench liveview --no-record`` measured frame -> command +9 ms with a subscribed client at a
+  load of 10-12 that way (a GIL holder that the loaded machine preempts stalls the loop);
 - :meth:`hold` / :meth:`release` around one frame's messages, so the publisher thread
-  wakes once per frame, after the frame's last message.
+  wakes after the frame's last message, and at most every ``publish_period_s`` (30 ms: every
+  other frame at 60 fps; the frames in between go out together).
 
 When the deque is full the oldest hand-off is dropped (and counted); the loop never waits.
 A daemon publisher thread takes the hand-offs off, skips channels nobody subscribes to
@@ -30,9 +37,9 @@ the recorder's ``foxglove.CompressedImage``: nothing is decoded or re-encoded fo
 
 The GIL: the SDK's ``Channel.log`` holds it (foxglove-sdk 0.30 does not release it around
 the copy into its queues), and protobuf/JSON serialisation in Python needs it, so neither can
-run outside it; the publisher keeps its turns short instead (one wake-up per frame, only
-subscribed and due channels, ~6-20 us per message handed to the SDK) and its sending, which is
-most of the work, runs on the SDK's threads without the GIL.
+run outside it; the publisher keeps its turns short instead (one wake-up per one or two
+frames, only subscribed and due channels, ~6-20 us per message handed to the SDK) and the
+sending, which is most of the work, runs on the SDK's threads without the GIL.
 
 Live messages carry the wall clock at the hand-off as their log time (the message's own
 ``timestamp`` field keeps the recorder's stamp), so consecutive trials or replays do not run
@@ -44,6 +51,7 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from collections import deque
@@ -57,9 +65,10 @@ log = logging.getLogger(__name__)
 DEFAULT_ENDPOINT = "127.0.0.1:8765"
 #: Topics whose JSON messages are also sent as status notices (stops, faults).
 EVENT_TOPICS = ("/events", "/bridge/faults")
-#: The publisher thread also wakes this often when nothing woke it (a safety net: a hand-off made while
-#: another thread held the view) [s]; each wake-up costs ~0.03-0.1 ms CPU here, so not more often.
-IDLE_WAKE_S = 1.0
+#: The publisher thread also wakes this often when nothing woke it (hand-offs left over by the
+#: publish_period_s limit when no frame follows, or made while another thread held the view) [s];
+#: each wake-up costs ~0.03-0.1 ms CPU here, so not much more often.
+IDLE_WAKE_S = 0.25
 #: Depth of the rate limiter's token bucket [messages]: a stream at the limit whose spacing jitters by
 #: up to +-25 % of the period passes whole; a faster one is thinned to the limit on average.
 RATE_BURST = 1.5
@@ -124,6 +133,7 @@ class LiveView:
         self.port = self._server.port
         self.event_topics = frozenset(event_topics)
         self.max_rate_hz = dict(cfg.max_rate_hz)
+        self.build_without_file = cfg.build_without_file
         self._queue: deque[tuple] = deque(maxlen=queue_size)
         self._specs: dict[str, ChannelSpec] = {}
         self._pending_specs: deque[ChannelSpec] = deque()
@@ -134,7 +144,10 @@ class LiveView:
         self._t_ns = 0                           # log time of the hand-off being processed (publisher thread)
         self._held = 0
         self._busy = False
-        self._wake = threading.Event()
+        self._signalled = False               # a wake-up token is in _wake (at most one at a time)
+        self.publish_period_s = float(cfg.publish_period_s)
+        self._last_signal = -float("inf")     # time.monotonic() of the last wake-up signal
+        self._wake: queue.SimpleQueue = queue.SimpleQueue()  # C-level: cheaper to signal than an Event
         self._stop = threading.Event()
         self.direct = _DirectSink(self)
         self.offered = 0       # messages offered by recorders (both paths)
@@ -170,6 +183,8 @@ class LiveView:
             self.unsubscribed += 1
             return
         self._put((topic, time.time_ns(), data))
+        if topic in self.event_topics:  # stops and faults go out now, not with the next frame
+            self._signal(force=True)
 
     def defer(self, fn, *args) -> None:
         """Run ``fn(*args)`` on the publisher thread (``args``: references the loop will not change afterwards)."""
@@ -177,9 +192,10 @@ class LiveView:
         self._put((fn, time.time_ns(), args))
 
     def wants(self, topic: str) -> bool:
-        """False when ``topic``'s channel is open and no client subscribes to it (a recorder then builds nothing)."""
+        """False when ``topic``'s channel is open and no client subscribes to it, or its rate limit would
+        drop a message now (a recorder without a file then builds nothing)."""
         ch = self._channels.get(topic)
-        return ch is None or ch.has_sinks()
+        return ch is None or (ch.has_sinks() and self._due(topic, time.time_ns()))
 
     def hold(self) -> None:
         """Do not wake the publisher until :meth:`release` (one wake-up per frame instead of one per message)."""
@@ -187,8 +203,8 @@ class LiveView:
 
     def release(self) -> None:
         self._held = max(0, self._held - 1)
-        if not self._held and self._queue and not self._wake.is_set():
-            self._wake.set()
+        if not self._held and self._queue:
+            self._signal()
 
     def _put(self, item) -> None:
         q = self._queue
@@ -196,14 +212,27 @@ class LiveView:
             if len(q) == q.maxlen:
                 self.dropped += 1
             q.append(item)
-        if not self._held and not self._wake.is_set():
-            self._wake.set()
+        if not self._held:
+            self._signal()
+
+    def _signal(self, force: bool = False) -> None:
+        if self._signalled or (self._held and not force):
+            return
+        now = time.monotonic()
+        if not force and now - self._last_signal < self.publish_period_s:
+            return  # the next frame's release() (or the idle wake-up) takes these along
+        self._last_signal = now
+        self._signalled = True
+        self._wake.put(None)
 
     # --- publisher thread ----------------------------------------------------------------
     def _run(self) -> None:
         while True:
-            self._wake.wait(IDLE_WAKE_S)
-            self._wake.clear()
+            try:
+                self._wake.get(timeout=IDLE_WAKE_S)
+            except queue.Empty:
+                pass
+            self._signalled = False  # before draining: a hand-off made from now on signals again
             self._busy = True
             self._drain()
             self._busy = False
@@ -317,7 +346,7 @@ class LiveView:
         if self._stop.is_set():
             return
         self._stop.set()
-        self._wake.set()
+        self._wake.put(None)
         self._thread.join(timeout=5.0)
         for ch in self._channels.values():
             ch.close()
