@@ -24,8 +24,10 @@ guard a command (the heartbeat). Safety rules here, besides the pipeline's own:
 * no robot state yet -> a safety zero (the guard holds the robot anyway);
 * ``--duration`` ends the run whether or not a state or a frame ever arrived.
 
-Re-arm: the typed 'yes' (or ``--yes``) arms the guard once the first frame has been
-through the pipeline (its first step compiles and warms up, longer than ``bridge.stale_s``);
+Re-arm: the typed 'yes' (or ``--yes``) arms the guard once the pipeline has solved ``WARM_FRAMES``
+frames in a row (its first steps compile and warm up its stages, the warm-started solve included,
+longer than ``bridge.stale_s``; a gap report of the camera source, or a frame that went stale
+before the planner ran, does not count);
 after a latched stop, Enter on the run terminal (or ``go2-safety rearm``) re-arms. Every event (stops, re-arms, rejected
 messages, source and peer losses, from the guard and from here) goes to the MCAP
 ``/events`` channel. Ctrl-C (SIGINT) and SIGTERM stop the robot before exit.
@@ -51,6 +53,7 @@ from perception.frames import put_newest
 log = logging.getLogger(__name__)
 
 POLL_S = 0.005  #: longest wait for a frame before the loop re-checks the camera and beats [s]
+WARM_FRAMES = 3  #: frames solved in a row before run arms the guard (the first ones compile and warm up) [-]
 EVENT_SCHEMA = "go2_safety.Event"
 
 
@@ -141,14 +144,24 @@ def _rearm_on_enter(client, stream, stop: threading.Event) -> None:
             print(f"re-arm refused: {err}", flush=True)
 
 
+def _freeze(t_end: float | None) -> None:
+    """A frozen planner (rehearsal fault): no solution, no heartbeat, until ``t_end`` (or a signal)."""
+    hung = threading.Event()  # never set
+    while t_end is None or time.monotonic() < t_end:
+        hung.wait(0.5 if t_end is None else max(0.0, min(0.5, t_end - time.monotonic())))
+
+
 def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = False,
              duration_s: float | None = None, live=None, pose_source: str | None = None,
-             rearm_input=None) -> int:
+             rearm_input=None, rehearsal_faults: bool = False) -> int:
     """Run until the camera source ends, ``duration_s`` [s] passes, Ctrl-C or an e-stop; returns the exit code.
 
     ``live``: a :class:`go2_safety.liveview.LiveView` fed with the recording's channels.
     ``pose_source``: overrides ``pose.source``.
     ``rearm_input``: a line stream whose lines re-arm the guard (default: the terminal, if any).
+    ``rehearsal_faults``: obey sim-lab's planner-freeze trigger (a put to ``<guard prefix>/sim/freeze_planner``
+    on the guard's session): the loop then hangs, as a stuck solver, and the guard's watchdog must stop
+    the robot (``go2-safety run --rehearsal-faults``, dress rehearsals only; off, nothing is subscribed).
     """
     from bridge.events import EventLog
     from bridge.guard_client import GuardClient
@@ -195,16 +208,28 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         if rearm_input is not None:
             threading.Thread(target=_rearm_on_enter, args=(client, rearm_input, stop_input), daemon=True).start()
             print("after a stop: press Enter to re-arm", flush=True)
+        freeze, freeze_sub = threading.Event(), None
+        if rehearsal_faults:
+            from go2_safety.experiment.simlab_faults import FREEZE_KEY
+
+            key = f"{cfg.bridge.guard.prefix.strip('/')}/{FREEZE_KEY}"
+            freeze_sub = client.session.declare_subscriber(key, lambda _s: freeze.set())
+            log.warning("rehearsal faults on: a put to %s freezes this planner (dress rehearsals only)", key)
         robot_pose = LivePose(cfg, client, pose_source).start()
         rec = (AnnotatedRecorder(out if cfg.recording.enabled else None, cfg, controller, {"mode": "live"}, live=live)
                if cfg.recording.enabled or live is not None else None)
         wall_offset = time.time() - time.monotonic()
         feed = FrameFeed(source).start()
         u, hold = (0.0, 0.0), True
-        had_field, lost, armed = False, False, False
+        had_field, lost, armed, solved = False, False, False, 0
         t_end = None if duration_s is None else time.monotonic() + duration_s  # from the first control step
         try:
             while t_end is None or time.monotonic() < t_end:
+                if freeze.is_set():  # rehearsal fault: the planner hangs (no command, no heartbeat)
+                    events.emit("fault_injected", "planner_freeze", "rehearsal fault: the planner froze", t=client.clock.now())
+                    log.warning("rehearsal fault: the planner froze")
+                    _freeze(t_end)
+                    break
                 raw = feed.get(POLL_S if t_end is None else max(0.0, min(POLL_S, t_end - time.monotonic())))
                 now = client.clock.now()
                 if raw is not None:
@@ -219,7 +244,11 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
                         cmd.timings_ms["pose"] = robot_pose.last_ms
                         cmd.timings_ms["total"] = cmd.timings_ms.get("total", 0.0) + robot_pose.last_ms
                         u, hold = (float(cmd.u[0]), float(cmd.u[1])), not cmd.fresh
-                        if not armed:  # the first frame went through the pipeline (warm): arm the guard
+                        # WARM_FRAMES frames in a row that the whole pipeline solved (warm: segmenter built,
+                        # perception, Poisson and planner kernels compiled, the warm-started solve too), not a
+                        # gap report of the source nor a frame that went stale while it compiled: arm the guard
+                        solved = solved + 1 if cmd.fresh else 0
+                        if not armed and solved >= WARM_FRAMES:
                             print(client.rearm("run (operator confirmed)"), flush=True)
                             armed = True
                         if rec is not None:
@@ -261,6 +290,8 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         finally:
             client.stop("run ended")
             stop_input.set()
+            if freeze_sub is not None:
+                freeze_sub.undeclare()
             source.close()
             robot_pose.close()
             if rec is not None:
