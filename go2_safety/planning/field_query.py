@@ -122,3 +122,11 @@ def field_value_gradient(h, points: np.ndarray, t) -> tuple[np.ndarray, np.ndarr
     if not ok:
         raise InputError(f"SafetyField query returned NaN/inf at points {points[:3].tolist()} (non-finite points?)")
     return val, grad
+
+
+def warm_up() -> None:
+    """Compile / load the kernel for the argument types of :func:`field_value_gradient`."""
+    flat = np.zeros(8)
+    flat.setflags(write=False)  # SafetyField's slices are read-only (another numba type than writable)
+    _compiled()(flat, 2, 2, 2, 0.0, 0.0, 1.0, 0.0, 0.0, 2.0, 2.0, 0.0, 0.1, np.zeros((3, 2)), np.zeros(3),
+                np.empty(3), np.empty((3, 2)))

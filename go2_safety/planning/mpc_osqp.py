@@ -40,7 +40,7 @@ from go2_safety.planning.constraints import as_list, query
 from go2_safety.planning.problem import Array, MPCSpec, Planner, PlanResult, check_time
 from go2_safety.planning.qp_layout import FullLayout, PositionLayout
 from go2_safety.planning.dynamics import LinearDynamics
-from go2_safety.planning.rti_kernels import extend_linear, interp_rows, merit_linear, shift_blocks
+from go2_safety.planning.rti_kernels import extend_linear, interp_rows, merit_linear, shift_blocks, warm_up
 
 _OK = {osqp.SolverStatus.OSQP_SOLVED}
 _MAYBE = {osqp.SolverStatus.OSQP_SOLVED_INACCURATE, osqp.SolverStatus.OSQP_MAX_ITER_REACHED}
@@ -172,6 +172,7 @@ class RTIPlanner(Planner):
         self._z_blocks = (np.array([lay.slack_offset]), np.array([nh]))
         self._y_blocks = (np.array([b[0] for b in blocks]), np.array([b[1] for b in blocks]))
         self._solver: FastOSQP | None = None
+        warm_up()  # the compiled helpers are ready before the first step (once per process)
         self.reset()
 
     # ------------------------------------------------------------------ layout

@@ -155,3 +155,31 @@ def merit_linear(xs, us, xg, w_rows, r, r_rate, u_prev, A, B, hv, alpha, margin,
     violation of h (N+1, nh) [+ terminal margin, None = none])."""
     return _jit(_merit_linear)(xs, us, xg, w_rows, float(r), float(r_rate), u_prev, A, B, hv, float(alpha),
                                0.0 if margin is None else float(margin), margin is not None, float(mu))
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel here and in ``field_query`` with the
+    argument types the planner passes, once per process: the first in-loop step would
+    otherwise pay 10-40 ms per kernel (plus numba's own start-up, ~0.6 s, where no other
+    numba code ran before), and that time is charged to the simulated clock."""
+    global _WARM
+    if _WARM:
+        return
+    from go2_safety.planning.field_query import warm_up as warm_field
+
+    N, n = 2, 2
+    xs, us, eye = np.zeros((N + 1, n)), np.zeros((N, n)), np.eye(n)
+    interp_rows(xs, 0, 0.5, N + 1)
+    shift_blocks(np.zeros(8), np.array([0]), np.array([1]), N, 0, 0.5)
+    ext = extend_linear(xs, us[-1], eye, eye, 1)
+    hv = np.zeros(N + 1)[:, None]
+    G = np.zeros((N + 1, n))[:, None, :]
+    buf = np.zeros(32)
+    position_rows(G, hv, 0.5, buf, 0, 4, -1, 0.0, np.zeros(16), np.zeros(16), 4, eye, eye, ext[: N + 1], np.zeros(4),
+                  np.zeros(4))
+    merit_linear(xs, us, np.zeros(n), np.ones((N + 1, n)), 1.0, 0.0, np.zeros(n), eye, eye, hv, 0.5, None, 1.0)
+    warm_field()
+    _WARM = True
