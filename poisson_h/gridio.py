@@ -12,7 +12,7 @@ from go2_safety.config.poisson import PoissonConfig
 from go2_safety.errors import InputError
 from poisson_h.footprint import buffer_by_config
 from poisson_h.geometry import GridGeometry, check_occupancy
-from poisson_h.multigrid import SolveInfo
+from poisson_h.solve_info import SolveInfo
 from poisson_h.problem import PoissonSolver
 
 
