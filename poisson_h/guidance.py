@@ -20,8 +20,10 @@ column (world +x). The divergence is the same in either frame.
 
 The softplus ``log(1 + exp(z))`` is evaluated as ``max(z, 0) + g(|z|)`` with
 ``g(s) = log1p(exp(-s))`` read from a table (step 1/128, linear interpolation, error
-< 1e-6 in z, i.e. < 3e-7 1/m at sharpness 3; g(32) < 1.3e-14 is taken as 0 beyond): the
-libm exp/log1p pair cost 13 ms for the 11 x 120 x 120 cells, the table 0.9 ms.
+< 1e-6 in z, i.e. < 3e-7 1/m at sharpness 3; g(16) < 1.2e-7 is taken as 0 beyond, which
+skips the look-up for most cells and changes f by < 4e-8 1/m): the libm exp/log1p pair cost
+13 ms for the 11 x 120 x 120 cells, the table 0.9 ms, the cut at 16 instead of 32 1.13 ->
+0.83 ms.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ _TABLE = np.log1p(np.exp(-np.arange(int(_ZMAX * _STEP) + 2) / _STEP))
 def _softplus(z, tab):  # pragma: no cover - compiled
     """log(1 + exp(z)) from the table of log1p(exp(-s))."""
     s = abs(z) * 128.0
-    if s >= 4096.0:
+    if s >= 2048.0:  # |z| >= 16: g < 1.2e-7, taken as 0 (the table stays accurate to 1e-6 in z)
         g = 0.0
     else:
         i = int(s)
