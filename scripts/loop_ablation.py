@@ -63,7 +63,7 @@ def main(argv: list[str]) -> int:
         cfg = cfg.replace(poisson=cfg.poisson.replace(forcing="average_flux"))
     for p in parts:
         if p.startswith("push"):
-            base = base.model_copy(update={"release_speed": float(p[4:])})
+            base = base.replace(release_speed=float(p[4:]))
     t0 = time.time()
     res = run_campaign(cfg, base, CampaignSpec(controllers=(controller,), trials=trials, seed=seed, record=False,
                                                pose_source="truth" if "truth" in parts else None))
