@@ -14,9 +14,21 @@ import time
 
 import numpy as np
 
+from bridge.clock import wait_for
+from bridge.guard import Guard
+from bridge.guard_client import request_guard
+from bridge.link import Go2Link
+from bridge.requests import Api
+from bridge.sim import SimGo2
+from bridge.transport import open_session, session_config
 from go2_safety.cli_args import count, real
 from go2_safety.config import Config, load_config
-from go2_safety.config.bridge import BridgeConfig
+from go2_safety.config.bridge import BridgeConfig, EStopConfig
+from go2_safety.errors import BridgeError
+from go2_safety.liveview import add_foxglove_argument, open_live_view
+from go2_safety.liveview.server import parse_endpoint
+from go2_safety.liveview.sim_feed import SimGo2Feed
+from go2_safety.pose.simulate import start_sim_pose
 
 log = logging.getLogger(__name__)
 
@@ -37,14 +49,9 @@ def _sleep_until(deadline: float | None) -> None:
 
 
 def _sim_go2(args: argparse.Namespace) -> int:
-    from bridge.guard import Guard
-    from bridge.sim import SimGo2
-
     signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM closes the session cleanly too
     cfg = _bridge_config(args)
     if getattr(args, "foxglove", None):
-        from go2_safety.liveview.server import parse_endpoint
-
         parse_endpoint(args.foxglove)  # a bad --foxglove fails before the robot's session opens
     connect = tuple(args.connect or ())
     sim = SimGo2(cfg, endpoint=args.listen, connect=connect).start()  # default: listen where the bridge connects
@@ -56,7 +63,6 @@ def _sim_go2(args: argparse.Namespace) -> int:
         sim.keys.request, sim.keys.state, cfg.sim.rate_hz,
     )
     deadline = None if args.duration is None else time.monotonic() + args.duration
-    from go2_safety.liveview import open_live_view
 
     try:
         if args.guard:
@@ -78,8 +84,6 @@ def _sim_loop(sim, deadline: float | None, live) -> None:
     """Log the truth once a second; with a live view, publish it at 30 Hz."""
     feed = None
     if live is not None:
-        from go2_safety.liveview.sim_feed import SimGo2Feed
-
         feed = SimGo2Feed(live)
     period = 1.0 if feed is None else 1.0 / 30
     next_log = time.monotonic() + 1.0
@@ -103,8 +107,6 @@ def _sim_loop(sim, deadline: float | None, live) -> None:
 
 
 def _guard(args: argparse.Namespace) -> int:
-    from bridge.guard import Guard
-
     signal.signal(signal.SIGTERM, _raise_interrupt)
     cfg = _bridge_config(args)
     guard = Guard(cfg).start()
@@ -130,14 +132,10 @@ def _guard(args: argparse.Namespace) -> int:
 
 
 def _guard_session(cfg: BridgeConfig):
-    from bridge.transport import open_session, session_config
-
     return open_session(session_config(cfg, listen=(), connect=cfg.guard.connect, mode="peer", what="operator"))
 
 
 def _rearm(args: argparse.Namespace) -> int:
-    from bridge.guard_client import request_guard
-
     cfg = _bridge_config(args)
     with _guard_session(cfg) as session:
         print(request_guard(session, f"{cfg.guard.prefix.strip('/')}/rearm", "go2-safety rearm", args.timeout))
@@ -146,8 +144,6 @@ def _rearm(args: argparse.Namespace) -> int:
 
 def _start_sim_pose(args: argparse.Namespace, sim):
     """The arena pose the simulator serves (go2_safety.pose.simulate): NatNet frames or a Zenoh key."""
-    from go2_safety.pose.simulate import start_sim_pose
-
     if args.pose_source is None:
         return None
     full = load_config(args.config) if args.config else Config()
@@ -171,10 +167,6 @@ def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
     Go2Link connects to it and ``tick`` s at ``rate_hz``. Latency per Move: from just before
     ``tick`` (which encodes and publishes) to the robot's decoded receipt [ms].
     """
-    from bridge.link import Go2Link
-    from bridge.clock import wait_for
-    from bridge.sim import SimGo2
-
     ep = f"tcp/127.0.0.1:{_free_port()}"
     cfg = BridgeConfig(connect=(ep,), rate_hz=rate_hz)
     received: dict[int, int] = {}
@@ -214,12 +206,6 @@ def bench_latency(duration_s: float = 10.0, rate_hz: float = 100.0) -> dict:
 def bench_estop(presses: int = 20) -> dict:
     """CAN e-stop press (python-can ``virtual`` bus) -> Damp received by a real-time SimGo2 [ms]."""
     import can
-
-    from bridge.clock import wait_for
-    from bridge.link import Go2Link
-    from bridge.requests import Api
-    from bridge.sim import SimGo2
-    from go2_safety.config.bridge import EStopConfig
 
     ep = f"tcp/127.0.0.1:{_free_port()}"
     est = EStopConfig(enabled=True, interface="virtual", channel=f"bench-estop-{_free_port()}", action="damp")
@@ -278,8 +264,6 @@ ROBOT_COMMANDS = ("stop-move", "damp", "balance-stand", "stand-up", "stand-down"
 
 def _robot_cmd(args: argparse.Namespace) -> int:
     """Send one sport request through the guard and print the robot's response (e.g. RecoveryStand after Damp)."""
-    from go2_safety.errors import BridgeError
-
     cfg = _bridge_config(args)
     key = f"{cfg.guard.prefix.strip('/')}/request"
     with _guard_session(cfg) as session:
@@ -312,7 +296,6 @@ def register(reg) -> None:
     p.add_argument("--pose-source", choices=("natnet", "zenoh", "aruco", "odometry"), default=None,
                    help="also serve the true arena pose: natnet = a simulated Motive on pose.natnet.server:command_port, "
                         "zenoh = JSON on pose.zenoh.key (default: none)")
-    from go2_safety.liveview import add_foxglove_argument
 
     add_foxglove_argument(p)
     p.add_argument("--guard", action="store_true", help="also run a guard in-process (planners connect to bridge.guard.listen)")

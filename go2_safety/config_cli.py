@@ -8,6 +8,7 @@ import json
 import yaml
 
 from go2_safety.config import load_config
+from go2_safety.experiment.pipeline import planner_input_box
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -26,8 +27,6 @@ def _check(args: argparse.Namespace) -> int:
 
 def _limits_lines(cfg) -> list[str]:
     """What the planner plans with and what the bridge clamps to: both from ``bridge.body_limits()``."""
-    from go2_safety.experiment.pipeline import planner_input_box
-
     lim = cfg.bridge.body_limits()
     lo, hi = planner_input_box(cfg, 0.0)
     lines = [f"bridge clamps body commands to vx {list(lim['vx'])}, vy {list(lim['vy'])} m/s, yaw rate "

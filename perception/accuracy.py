@@ -31,6 +31,7 @@ from go2_safety.config import Config
 from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, tilt_rotation
 from go2_safety.scene.world import WorldState, footprint_clearance
 from perception.pipeline import PerceptionPipeline
+from perception.segmentation.background import BackgroundSegmenter
 
 FPS = 60.0
 WITHIN_M = 0.10
@@ -180,7 +181,6 @@ def make_pipeline(scene: Scene, segmenter: str) -> PerceptionPipeline:
     cfg = cfg.replace(perception=cfg.perception.replace(segmenter=segmenter))
     if segmenter != "background":
         return PerceptionPipeline(cfg)
-    from perception.segmentation.background import BackgroundSegmenter
 
     s = cfg.perception.decode_scale
     empty = cv2.resize(scene.empty, (cfg.camera.width // s, cfg.camera.height // s), interpolation=cv2.INTER_AREA)

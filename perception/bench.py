@@ -24,6 +24,7 @@ from go2_safety.errors import ConfigError
 from go2_safety.recording import open_recording, pose_to_xyyaw, read_messages
 from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, configure_for_scenario
 from perception.pipeline import STAGES, PerceptionPipeline
+from perception.segmentation.background import BackgroundSegmenter
 from perception.sources.mcap import McapSource
 
 SHIPPED = Path(__file__).resolve().parents[1] / "data" / "recordings" / "dodgeball_seed0.mcap"
@@ -47,7 +48,6 @@ def make_pipeline(segmenter: str, scenario: ScenarioConfig) -> PerceptionPipelin
     cfg = configure_for_scenario(Config.model_validate({"camera": {"source": "sim"}}), scenario, segmenter=segmenter)
     if segmenter != "background":
         return PerceptionPipeline(cfg)
-    from perception.segmentation.background import BackgroundSegmenter
 
     s = cfg.perception.decode_scale
     empty = SceneRenderer(scenario, OverheadCamera.from_config(cfg.camera)).background

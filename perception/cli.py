@@ -11,15 +11,21 @@ import numpy as np
 import yaml
 
 from go2_safety.cli_args import count, prepare_out_file, real, seed
-from go2_safety.config import config_from_dict
+from go2_safety.config import config_from_dict, load_config
 from go2_safety.config._base import read_yaml
 from go2_safety.errors import ConfigError, InputError
+from go2_safety.recording import open_camera_recording
+from go2_safety.scene import calibrated_camera_config
+from perception.accuracy import SEGMENTERS, VARIATIONS, run_segmentation_bench
+from perception.bench import run_bench
+from perception.calibrate import calibrate_checked, detect_markers, parse_marker, parse_point
+from perception.geometry import CameraModel
+from perception.intrinsics_cli import calibrate_lens
+from perception.pipeline import PerceptionPipeline
+from perception.sources import open_source
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from perception.calibrate import calibrate_checked, detect_markers, parse_marker, parse_point
-    from perception.geometry import CameraModel
-
     base_path = Path(args.config)
     if not base_path.is_file():
         raise ConfigError(f"{base_path}: no such config file (give --config BASE.yaml)")
@@ -27,8 +33,6 @@ def _calibrate(args: argparse.Namespace) -> int:
     cfg = config_from_dict(data, str(base_path))
     out = prepare_out_file(args.out, (".yaml", ".yml"))
     if args.intrinsics:
-        from perception.intrinsics_cli import calibrate_lens
-
         return calibrate_lens(args, data, cfg)
     if not args.image:
         raise InputError("calibrate: give a camera frame IMAGE with --points/--aruco, or --intrinsics CLIP --board ...")
@@ -84,13 +88,6 @@ def _calibrate(args: argparse.Namespace) -> int:
 def _perceive(args: argparse.Namespace) -> int:
     from collections import Counter
 
-    from go2_safety.config import load_config
-    from perception.pipeline import PerceptionPipeline
-    from go2_safety.recording import open_camera_recording
-    from go2_safety.scene import calibrated_camera_config
-    from perception.geometry import CameraModel
-    from perception.sources import open_source
-
     cfg = load_config(args.config)
     if args.uri:
         cfg = cfg.replace(camera=cfg.camera.replace(uri=args.uri))
@@ -121,8 +118,6 @@ def _perceive(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from perception.bench import run_bench
-
     result = run_bench(args.frames, args.segmenter, args.recording)
     if not args.json:
         print(f"perception: median {result['median_ms']:.2f} ms, p99 {result['p99_ms']:.2f} ms per frame "
@@ -134,8 +129,6 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _bench_segmentation(args: argparse.Namespace) -> int:
-    from perception.accuracy import SEGMENTERS, VARIATIONS, run_segmentation_bench
-
     unknown = [v for v in args.variations if v not in VARIATIONS]
     if unknown:
         raise InputError(f"--variations: unknown {unknown}; choose from {', '.join(VARIATIONS)}")

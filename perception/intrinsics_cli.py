@@ -10,6 +10,7 @@ import yaml
 
 from go2_safety.config import Config, config_from_dict
 from go2_safety.errors import InputError
+from perception.intrinsics import calibrate_intrinsics, parse_board, read_clip
 
 
 def calibrate_lens(args: argparse.Namespace, data: dict, cfg: Config) -> int:
@@ -19,8 +20,6 @@ def calibrate_lens(args: argparse.Namespace, data: dict, cfg: Config) -> int:
     longer holds: with floor points in the config it is dropped, so the camera model refits
     it on the undistorted points at load; without them the operator is told to recalibrate.
     """
-    from perception.intrinsics import calibrate_intrinsics, parse_board, read_clip
-
     board = parse_board(args.board, args.dictionary)
     frames = read_clip(args.intrinsics, args.step)
     h, w = frames[0].shape[:2]

@@ -34,7 +34,9 @@ from perception.geometry import CameraModel
 from perception.grid import static_layer
 from perception.occupancy import GridWarp, robot_image_mask, to_full, to_working
 from perception.segmentation import Segmenter
+from perception.segmentation.background import BackgroundSegmenter
 from perception.segmentation.blobs import Blob, RefinedBlob, extract_blobs, refine_blobs
+from perception.segmentation.prompt import PromptSegmenter
 from perception.tracking import Track, associate
 from perception.velocity import ConstantVelocityKF, FlowVelocity
 from perception.wire import PerceptionResult
@@ -89,19 +91,15 @@ class PerceptionPipeline:
     def _make_segmenter(self, first: NDArray[np.uint8]) -> Segmenter:
         p = self.config.perception
         if p.segmenter == "prompt":
-            from perception.segmentation.prompt import PromptSegmenter
-
             img = _read_image(p.prompt_image, self.monitor, "prompt_image") if p.prompt_image else first
             pos = to_working(np.asarray(p.positive_prompts, float).reshape(-1, 2), self.scale)
             neg = to_working(np.asarray(p.negative_prompts, float).reshape(-1, 2), self.scale)
             return PromptSegmenter(img, pos, neg, radius=p.prompt_radius_px / self.scale,
                                    adapt_rate=p.prompt_adapt_rate, adapt_bound=p.prompt_adapt_bound)
         if p.segmenter == "background":
-            from perception.segmentation.background import BackgroundSegmenter
-
             bg = _read_image(p.background_image, self.monitor, "background_image") if p.background_image else None
             return BackgroundSegmenter(bg, p.background_threshold)
-        from perception.segmentation.cnn import CnnSegmenter
+        from perception.segmentation.cnn import CnnSegmenter  # stays here: torch, for the cnn segmenter only
 
         return CnnSegmenter.load(p.cnn_weights)
 

@@ -154,7 +154,7 @@ def gpu_warm_ms(repeats: int) -> float | None:
         return None
     if not torch.cuda.is_available():
         return None
-    from poisson_h.multigrid import MultigridSolver
+    from poisson_h.multigrid import MultigridSolver  # stays here: only with torch and a GPU (checked above)
 
     cfg = PoissonConfig()
     geometry, walls, prev_layers, vel = bench_scene(0.03, -FRAME_SHIFT)

@@ -13,6 +13,10 @@ from go2_safety.config._base import format_validation_error
 from go2_safety.config.arena import FootprintConfig
 from go2_safety.config.poisson import PoissonConfig
 from go2_safety.errors import InputError
+from poisson_h.bench import run_bench
+from poisson_h.footprint import PAPER_FOOTPRINT
+from poisson_h.geometry import GridGeometry, load_occupancy
+from poisson_h.gridio import grid_to_h, plot_h, save_h
 
 log = logging.getLogger(__name__)
 
@@ -20,8 +24,6 @@ log = logging.getLogger(__name__)
 def parse_footprint(text: str, yaw: float | None = None) -> FootprintConfig | None:
     """'none' -> None, 'go2' -> defaults, 'paper' -> the authors' (L 0.80, W 0.40, m 1.2, p 4),
     'L,W,m,p' -> a superellipse. Buffered at ``yaw`` [rad] when given, else yaw-conservative."""
-    from poisson_h.footprint import PAPER_FOOTPRINT
-
     if text == "none":
         return None
     if text in ("go2", "paper"):
@@ -40,9 +42,6 @@ def parse_footprint(text: str, yaw: float | None = None) -> FootprintConfig | No
 
 
 def _grid_to_h(args: argparse.Namespace) -> int:
-    from poisson_h.geometry import GridGeometry, load_occupancy
-    from poisson_h.gridio import grid_to_h, plot_h, save_h
-
     if args.yaw is not None and args.footprint == "none":
         raise InputError("--yaw needs a --footprint (go2, paper or L,W,m,p) to buffer with")
     footprint = parse_footprint(args.footprint, args.yaw)
@@ -62,8 +61,6 @@ def _grid_to_h(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from poisson_h.bench import run_bench
-
     result = run_bench(repeats=args.repeats)
     if args.json:
         print(json.dumps(result))

@@ -33,6 +33,8 @@ from numba import njit
 from numpy.typing import NDArray
 
 from go2_safety.errors import InputError
+from poisson_h.direct import solve_direct
+from poisson_h.forcing import dirichlet_mask
 
 _OPTS = dict(cache=True, fastmath=True, nogil=True)
 _STEP = 128.0  #: table points per unit of z
@@ -181,9 +183,6 @@ def guidance_forcing(
     sharpness: float = 3.0,
 ) -> NDArray[np.float64]:
     """Guidance forcing f (rows, cols) [1/m] of one buffered grid; ``solve=None``: sparse direct Laplace solves."""
-    from poisson_h.direct import solve_direct
-    from poisson_h.forcing import dirichlet_mask
-
     occ = np.asarray(occupancy, bool)
     if solve is None:
         def solve(d, values, x0):

@@ -42,7 +42,7 @@ class PoissonSolver:
         self.fast: CpuMultigridPCG | object = CpuMultigridPCG(threads=self.config.threads)
         if self.config.device != "cpu":
             try:
-                from poisson_h.multigrid import MultigridSolver
+                from poisson_h.multigrid import MultigridSolver  # stays here: the GPU solver is optional (ImportError)
 
                 self.fast = MultigridSolver(device=self.config.device)
                 self.device = self.config.device

@@ -20,7 +20,8 @@ import time
 
 import numpy as np
 
-from go2_safety.config import Config
+from bridge import Go2Link, ManualClock, SimGo2
+from go2_safety.config import Config, load_config
 from go2_safety.errors import BridgeError, InputError
 from go2_safety.experiment.dodgeball import loopback_endpoint
 from go2_safety.experiment.pipeline import Pipeline
@@ -55,8 +56,6 @@ def bench_pipeline(config: Config, recording: str, controller: str = "mpc-dcbf",
 
 
 def _bench_once(config: Config, recording: str, controller: str, repeat: int) -> dict:
-    from bridge import Go2Link, ManualClock, SimGo2
-
     if repeat < 2:
         raise InputError(f"repeat must be >= 2 (the first pass warms up), got {repeat}")
     reader = RecordingReader(recording)
@@ -133,8 +132,6 @@ def planner_on_recording(recording: str, config: Config | None = None, controlle
     ``frames``, ``statuses``.
     """
     from pathlib import Path
-
-    from go2_safety.config import load_config
 
     if config is None:
         default = Path(__file__).resolve().parents[2] / "configs" / "sim.yaml"

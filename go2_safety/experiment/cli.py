@@ -10,10 +10,24 @@ from pathlib import Path
 
 from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, real, seed
 from go2_safety.config import Config, load_config
-from go2_safety.errors import InputError
 from go2_safety.config.pose import POSE_SOURCES
+from go2_safety.errors import InputError
+from go2_safety.experiment.bench import bench_pipeline, planner_on_recording
+from go2_safety.experiment.campaign import CampaignSpec, run_campaign
+from go2_safety.experiment.faultbench import bench_faults
+from go2_safety.experiment.live import run_live
+from go2_safety.experiment.nodes import run_perception_node, run_planner_node
 from go2_safety.experiment.pipeline import CONTROLLERS
+from go2_safety.experiment.rehearsal import rehearse
+from go2_safety.experiment.replay import ReplayOptions, replay
+from go2_safety.experiment.report import plot_h_over_time, plot_snapshots, table
+from go2_safety.experiment.simlab import SimLab, SimLabOptions, write_live_config
+from go2_safety.experiment.sweep import default_variants, run_sweep, sweep_table
 from go2_safety.liveview import add_foxglove_argument, open_live_view
+from go2_safety.planning.bench import bench_mpc
+from go2_safety.pose.sources import check_pose_source
+from go2_safety.recording import IMAGE_SCHEMAS, RecordingReader, open_recording, pick_topic
+from go2_safety.scene import OverheadCamera, load_scenario, scenario_from_dict
 
 DEFAULT_RECORDING = "data/recordings/dodgeball_seed0.mcap"
 _ROOT = Path(__file__).resolve().parents[2]
@@ -36,12 +50,6 @@ def _progress(total: int, desc: str):
 
 
 def _dodgeball(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.campaign import CampaignSpec, run_campaign
-    from go2_safety.experiment.report import plot_h_over_time, plot_snapshots, table
-    from go2_safety.scene import load_scenario, scenario_from_dict
-
-    from go2_safety.pose.sources import check_pose_source
-
     cfg = _config(args.config)
     if args.no_latency:
         cfg = cfg.replace(latency=cfg.latency.replace(
@@ -75,7 +83,6 @@ def _dodgeball(args: argparse.Namespace) -> int:
         bar.close()
     logs = result.pop("logs")
     first = {c: rs[0].log for c, rs in logs.items()}
-    from go2_safety.scene import OverheadCamera
 
     sc0 = logs[controllers[0]][0].log.scenario
     figs = [str(plot_h_over_time(first, out / "fig5_h_over_time.png",
@@ -93,8 +100,6 @@ def _dodgeball(args: argparse.Namespace) -> int:
 
 
 def _sweep(cfg: Config, base, args: argparse.Namespace, out: Path) -> int:
-    from go2_safety.experiment.sweep import default_variants, run_sweep, sweep_table
-
     variants = default_variants(cfg)
     bar = _progress(args.trials * len(variants), "trials")
     try:
@@ -112,9 +117,6 @@ def _sweep(cfg: Config, base, args: argparse.Namespace, out: Path) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.replay import ReplayOptions, replay
-    from go2_safety.recording import IMAGE_SCHEMAS, open_recording, pick_topic
-
     cfg = _config(args.config)
     out = Path(args.out) if args.out else Path("out/replay") / (Path(args.recording).stem + "_annotated.mcap")
     prepare_out_file(out, (".mcap",))
@@ -139,8 +141,6 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.live import run_live
-
     cfg = load_config(args.config)
     with open_live_view(args.foxglove, cfg.liveview) as live:
         return run_live(cfg, controller=args.controller, assume_yes=args.yes, duration_s=args.duration, live=live,
@@ -148,8 +148,6 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _node(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.nodes import run_perception_node, run_planner_node
-
     cfg = load_config(args.config)
     if args.node_command == "perception":
         return run_perception_node(cfg, args.prefix, args.duration)
@@ -157,8 +155,6 @@ def _node(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.bench import bench_pipeline
-
     result = bench_pipeline(_config(args.config), args.recording, args.controller, args.repeat,
                             min_frames=args.frames)
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
@@ -166,10 +162,6 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _bench_mpc(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.bench import planner_on_recording
-    from go2_safety.planning.bench import bench_mpc
-    from go2_safety.recording import RecordingReader
-
     recording = None if args.recording == "none" else args.recording
     if recording is not None:
         RecordingReader(recording).channels()  # a missing or broken recording fails now, not after the bench
@@ -181,8 +173,6 @@ def _bench_mpc(args: argparse.Namespace) -> int:
 
 
 def _bench_faults(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.faultbench import bench_faults
-
     result = bench_faults(args.trials)
     if args.json:
         print(json.dumps(result))
@@ -193,9 +183,6 @@ def _bench_faults(args: argparse.Namespace) -> int:
 
 
 def _sim_lab(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.simlab import SimLab, SimLabOptions, write_live_config
-    from go2_safety.scene import load_scenario
-
     sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
     if args.seed is not None:
         sc = sc.sample(args.seed)
@@ -221,9 +208,6 @@ def _sim_lab(args: argparse.Namespace) -> int:
 
 
 def _rehearse(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.rehearsal import rehearse
-    from go2_safety.scene import load_scenario
-
     cfg = _config(args.config)
     sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
     prepare_out_dir(args.out)

@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge import Go2Link, Lockstep, ManualClock, SimGo2
+from bridge.clock import wait_for
 from go2_safety.config import Config
 from go2_safety.errors import BridgeError
 from go2_safety.experiment.annotations import AnnotatedRecorder
@@ -51,9 +53,13 @@ from go2_safety.experiment.pipeline import CommandMsg, Pipeline
 from go2_safety.experiment.report import FIG5_TIMES
 from go2_safety.experiment.timeline import FrameQueue, FrameTiming, PoseHistory, boundaries
 from go2_safety.experiment.trial_log import TrialLog
+from go2_safety.pose.natnet_server import SimMotive
+from go2_safety.pose.sources import open_pose_source
+from go2_safety.pose.types import PoseSample
+from go2_safety.pose.zenoh_source import encode_pose
 from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World
-from go2_safety.scene.renderer import RobotMarker
 from go2_safety.scene.operator import configure_for_scenario
+from go2_safety.scene.renderer import RobotMarker
 
 log = logging.getLogger(__name__)
 
@@ -148,9 +154,6 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         live: a :class:`go2_safety.liveview.LiveView` fed with the recording's channels.
         pose_source: overrides ``config.pose.source`` (natnet, aruco, odometry, zenoh, truth).
     """
-    from bridge import Go2Link, Lockstep, ManualClock, SimGo2
-    from go2_safety.pose.sources import open_pose_source
-
     if tuple(config.arena.goal) != tuple(scenario.robot_start):  # the robot holds where it starts (paper Sec. V)
         config = config.replace(arena=config.arena.replace(goal=tuple(scenario.robot_start)))
     lat = config.latency
@@ -182,7 +185,6 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         link = stack.enter_context(Go2Link(bcfg, clock=clock, connect=(link_ep,)))
         motive, natnet_cfg = None, None
         if source_name == "natnet":  # the simulated Motive, unicast on a free loopback port
-            from go2_safety.pose.natnet_server import SimMotive
 
             ncfg = config.pose.natnet.replace(server="127.0.0.1", local="127.0.0.1",
                                               command_port=0, multicast=False)
@@ -206,10 +208,6 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
 
         zpub = None
         if source_name == "zenoh":
-            from bridge.clock import wait_for
-            from go2_safety.pose.zenoh_source import encode_pose
-            from go2_safety.pose.types import PoseSample
-
             zpub = sim.session.declare_publisher(config.pose.zenoh.key)
             if not wait_for(lambda: zpub.matching_status.matching, 5.0):
                 raise BridgeError(f"trial: nothing subscribes to the pose key {config.pose.zenoh.key!r}")

@@ -31,7 +31,21 @@ from pathlib import Path
 import numpy as np
 
 from bridge.clock import wait_for
+from bridge.faultproxy import TcpProxy
+from bridge.guard import Guard
+from bridge.guard_client import GuardClient
 from bridge.requests import Api, parse_move
+from bridge.sim import SimGo2
+from bridge.transport import session_config
+from go2_safety.config import load_config
+from go2_safety.config.bridge import BridgeConfig, EStopConfig, GuardConfig
+from go2_safety.experiment.live import run_live
+from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.experiment.replay import replay_config
+from go2_safety.pose.natnet_server import SimMotive
+from go2_safety.recording import RecordingReader
+from perception.sources.mcap import McapSource
+from perception.sources.zenoh import encode_compressed_image
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "data" / "recordings" / "dodgeball_seed0.mcap"
@@ -74,17 +88,12 @@ class _Seen:
 
 
 def _bridge(**kw):
-    from go2_safety.config.bridge import BridgeConfig, GuardConfig
-
     gep = _free_ep()
     return BridgeConfig(connect=(_free_ep(),), guard=GuardConfig(listen=(gep,), connect=(gep,)), **kw)
 
 
 @contextlib.contextmanager
 def _robot(bcfg, **guard_kw):
-    from bridge.guard import Guard
-    from bridge.sim import SimGo2
-
     with SimGo2(bcfg, endpoint=bcfg.connect[0]) as sim, \
             Guard(bcfg, robot_listen=(), robot_connect=bcfg.connect, **guard_kw) as guard:
         seen = _Seen(sim)
@@ -106,16 +115,6 @@ def _streaming(guard, seen, n: int) -> bool:
 
 
 def bench_dead_camera(trials: int = 3, skipped: list[str] | None = None) -> list[float]:
-    from go2_safety.config import load_config
-    from go2_safety.experiment.live import run_live
-    from go2_safety.experiment.pipeline import Pipeline
-    from go2_safety.experiment.replay import replay_config
-    from go2_safety.pose.natnet_server import SimMotive
-    from go2_safety.recording import RecordingReader
-    from perception.sources.mcap import McapSource
-    from bridge.transport import session_config
-    from perception.sources.zenoh import encode_compressed_image
-
     import zenoh
 
     reader = RecordingReader(SHIPPED)
@@ -197,9 +196,6 @@ def bench_planner(trials: int = 5, sig: int = signal.SIGKILL) -> list[float]:
 
 
 def bench_lost_planner_link(trials: int = 3) -> list[float]:
-    from bridge.faultproxy import TcpProxy
-    from bridge.guard_client import GuardClient
-
     out = []
     for _ in range(trials):
         bcfg = _bridge()
@@ -230,8 +226,6 @@ def bench_lost_planner_link(trials: int = 3) -> list[float]:
 
 
 def bench_lost_robot_peer(trials: int = 3) -> list[float]:
-    from bridge.guard_client import GuardClient
-
     out = []
     for _ in range(trials):
         bcfg = _bridge()
@@ -262,9 +256,6 @@ def bench_lost_robot_peer(trials: int = 3) -> list[float]:
 
 def bench_estop(presses: int = 10) -> list[float]:
     import can
-
-    from bridge.guard_client import GuardClient
-    from go2_safety.config.bridge import EStopConfig
 
     est = EStopConfig(enabled=True, interface="virtual", channel=f"bench-faults-{os.getpid()}", action="damp")
     bcfg = _bridge(estop=est)

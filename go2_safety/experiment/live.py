@@ -42,10 +42,19 @@ from pathlib import Path
 
 import yaml
 
+from bridge.events import EventLog
+from bridge.guard_client import GuardClient
 from go2_safety.config import Config
 from go2_safety.errors import BridgeError, SafetyStop
 from go2_safety.experiment.annotations import AnnotatedRecorder
 from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.experiment.replay import replay_config
+from go2_safety.pose.runtime import LivePose
+from go2_safety.pose.sources import check_pose_source
+from go2_safety.recording import RecordingReader
+from perception.frames import RawFrame
+from perception.sources import open_source
+from perception.sources.mcap import McapSource
 
 log = logging.getLogger(__name__)
 
@@ -126,8 +135,6 @@ class _Restamp:
         self.source = source
 
     def __iter__(self):
-        from perception.frames import RawFrame
-
         for raw in self.source:
             now = time.monotonic()
             yield RawFrame(now, raw.payload, now, time.time())
@@ -157,12 +164,6 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
     ``pose_source``: overrides ``pose.source``.
     ``rearm_input``: a line stream whose lines re-arm the guard (default: the terminal, if any).
     """
-    from bridge.events import EventLog
-    from bridge.guard_client import GuardClient
-    from go2_safety.pose.runtime import LivePose
-    from go2_safety.pose.sources import check_pose_source
-    from perception.sources import open_source
-
     pose_source = check_pose_source(cfg, pose_source)  # refused before anything moves
     cfg = cfg.replace(pose=cfg.pose.replace(source=pose_source))
 
@@ -174,9 +175,6 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         # A dry run from a recording: frames paced at their recorded rate and stamped on
         # arrival, so the pipeline sees them as a live camera; what the config lacks for
         # that recording (homography, prompts) comes from the recording as in `replay`.
-        from go2_safety.experiment.replay import replay_config
-        from go2_safety.recording import RecordingReader
-        from perception.sources.mcap import McapSource
 
         reader = RecordingReader(cfg.camera.uri)
         cfg = replay_config(cfg, reader, cfg.camera.topic)

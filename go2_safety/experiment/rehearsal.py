@@ -25,6 +25,7 @@ import yaml
 from go2_safety.config import Config
 from go2_safety.errors import InputError
 from go2_safety.experiment.simlab import live_config
+from go2_safety.recording import read_messages
 from go2_safety.scene.scenario import ScenarioConfig
 
 log = logging.getLogger(__name__)
@@ -33,8 +34,6 @@ __all__ = ["rehearse"]
 
 
 def _run_stats(mcap_dir: Path) -> dict:
-    from go2_safety.recording import read_messages
-
     files = sorted(mcap_dir.glob("run_*.mcap"))
     if not files:
         return {"recording": None}

@@ -33,12 +33,19 @@ from typing import Literal
 
 import numpy as np
 
+from bridge.guard import Guard
+from bridge.requests import Api
+from bridge.sim import SimGo2
 from go2_safety.config import Config
 from go2_safety.errors import InputError
 from go2_safety.experiment.outcome import check_truth
+from go2_safety.pose.simulate import start_sim_pose
+from go2_safety.recording import Recorder
 from go2_safety.scene import OverheadCamera, SceneRenderer, World
+from go2_safety.scene.operator import configure_for_scenario
 from go2_safety.scene.renderer import RobotMarker
 from go2_safety.scene.scenario import ScenarioConfig
+from perception.sources.zenoh import encode_compressed_image
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +59,6 @@ def live_config(cfg: Config, scenario: ScenarioConfig, camera_key: str = "go2_sa
     """The configuration ``run`` uses against sim-lab: the simulated camera's calibration
     (floor homography and pinhole intrinsics of the rendered camera), prompts and the ramp
     polygon of ``scenario``, ``camera.source: zenoh`` on ``camera_key``, the pose source."""
-    from go2_safety.scene.operator import configure_for_scenario
-
     cam = OverheadCamera.from_config(cfg.camera)
     hom = cam.pixel_to_plane_homography(0.0)
     hom = hom / hom[2, 2]
@@ -139,10 +144,6 @@ class SimLab:
 
     # --- lifecycle --------------------------------------------------------------------
     def start(self) -> "SimLab":
-        from bridge.guard import Guard
-        from bridge.sim import SimGo2
-        from go2_safety.pose.simulate import start_sim_pose
-
         b = self.cfg.bridge
         start = (self.scenario.robot_start[0], self.scenario.robot_start[1], self.scenario.robot_yaw)
         self._sim = SimGo2(self.cfg, endpoint=b.connect[0] if b.connect else None, initial_pose=start).start()
@@ -179,8 +180,6 @@ class SimLab:
         self.close()
 
     def _on_request(self, req, t: float) -> None:
-        from bridge.requests import Api
-
         api = req.header.identity.api_id
         if api == Api.MOVE:
             if self.result.moves_received == 0:
@@ -196,9 +195,6 @@ class SimLab:
 
     # --- the camera and the judge -------------------------------------------------------
     def run(self) -> SimLabResult:
-        from go2_safety.recording import Recorder
-        from perception.sources.zenoh import encode_compressed_image
-
         cfg, sc, opt, res = self.cfg, self.scenario, self.options, self.result
         # the world releases the ball at its first step after the trigger
         world = World(sc.replace(release_time=0.0))

@@ -40,6 +40,11 @@ import numpy as np
 
 from go2_safety.config import Config
 from go2_safety.errors import InputError
+from go2_safety.experiment.annotations import AnnotatedRecorder
+from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.experiment.replay import CAMERA_TOPIC, POSE_TOPIC, _image_payload, _jpeg_or_none, replay_config
+from go2_safety.liveview.server import LiveView
+from go2_safety.recording import RecordingReader, pose_to_xyyaw
 
 CONDITIONS = ("no_client", "client")
 
@@ -149,11 +154,6 @@ def _one_pass(cfg: Config, msgs, controller: str, out: Path | None, gate: _Gate,
               first_on: bool = True, always_on: bool = False) -> dict[str, dict[str, list[float]]]:
     """One paced pass; the view is turned on and off in turns of ``block`` frames (on first when
     ``first_on``). Returns mode -> {'step', 'loop', 'cpu', 'proc'} lists [ms] per frame."""
-    from go2_safety.experiment.annotations import AnnotatedRecorder
-    from go2_safety.experiment.pipeline import Pipeline
-    from go2_safety.experiment.replay import POSE_TOPIC, _image_payload, _jpeg_or_none
-    from go2_safety.recording import pose_to_xyyaw
-
     pipeline = Pipeline(cfg, controller)
     pose = tuple(float(v) for v in cfg.arena.goal) + (0.0,)
     res = {m: {"step": [], "loop": [], "cpu": [], "proc": []} for m in ("off", "on")}
@@ -204,10 +204,6 @@ def bench_liveview(config: Config, recording: str, controller: str = "mpc-dcbf",
                    block: int = 15, fps: float | None = None, record: bool = True) -> dict:
     """See the module docstring; ``passes`` timed passes (alternately without and with a subscribed
     client) after one warm-up pass, the view toggled every ``block`` frames."""
-    from go2_safety.experiment.replay import CAMERA_TOPIC, POSE_TOPIC, replay_config
-    from go2_safety.liveview.server import LiveView
-    from go2_safety.recording import RecordingReader
-
     if passes < 2 or block < 1:
         raise InputError(f"passes must be >= 2 (both conditions) and block >= 1, got {passes}, {block}")
     reader = RecordingReader(recording)

@@ -30,6 +30,7 @@ from go2_safety.planning.mpc_ipopt import IpoptPlanner
 from go2_safety.planning.mpc_osqp import RTIPlanner
 from go2_safety.planning.problem import stage_costs
 from go2_safety.planning.simulate import simulate
+from poisson_h import GridGeometry, SafetyField, SafetyFieldBuilder
 
 OBSTACLE_RADIUS = 0.45  # ball (~0.12 m) + Go2 footprint buffer, yaw-conservative [m]
 OBSTACLE_SPEED = 3.0  # [m/s]
@@ -82,7 +83,6 @@ def poisson_field(times: np.ndarray, arena: ArenaConfig, forcing: str = "average
     first = {k: keys.index(k) for k in unique}
     index = np.array([unique.index(k) for k in keys])
     stack = occ[[first[k] for k in unique]]
-    from poisson_h import GridGeometry, SafetyField, SafetyFieldBuilder
 
     geometry = GridGeometry.from_arena(arena)
     solved = SafetyFieldBuilder(geometry, None, PoissonConfig(slice_dt=dt, forcing=forcing)).step_buffered(stack, float(times[0]))

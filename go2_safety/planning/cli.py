@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from go2_safety.cli_args import count
+from go2_safety.planning.figures import fig3, fig4
 
 
 def _emit(numbers: dict, as_json: bool, out_dir: str, name: str) -> int:
@@ -22,14 +23,10 @@ def _emit(numbers: dict, as_json: bool, out_dir: str, name: str) -> int:
 
 
 def _fig3(args: argparse.Namespace) -> int:
-    from go2_safety.planning.figures import fig3
-
     return _emit(fig3(args.out, count=args.starts), args.json, args.out, "fig3")
 
 
 def _fig4(args: argparse.Namespace) -> int:
-    from go2_safety.planning.figures import fig4
-
     return _emit(fig4(args.out), args.json, args.out, "fig4")
 
 

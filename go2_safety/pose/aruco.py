@@ -21,6 +21,8 @@ import numpy as np
 from go2_safety.config import Config
 from go2_safety.errors import ConfigError
 from go2_safety.pose.types import PoseSample, PoseTracker
+from go2_safety.scene.camera import calibrated_camera_config
+from perception.geometry import CameraModel
 
 log = logging.getLogger(__name__)
 
@@ -46,9 +48,6 @@ class ArucoPoseSource:
     name = "aruco"
 
     def __init__(self, cfg: Config, camera=None, max_extrapolation_s: float = 0.1) -> None:
-        from go2_safety.scene.camera import calibrated_camera_config
-        from perception.geometry import CameraModel
-
         self.cfg = cfg.pose.aruco
         self.camera = camera or CameraModel.from_config(calibrated_camera_config(cfg.camera))
         self.camera.plane_homography(self.cfg.height_m)  # fails now (ConfigError) if the centre is unknown

@@ -21,9 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from go2_safety.config import Config
+from bridge import Go2Link
+from go2_safety.cli_args import prepare_out_file, real
+from go2_safety.config import Config, load_config
 from go2_safety.errors import InputError, PoseError
 from go2_safety.pose.odometry import Registration, fit_points, fit_pose
+from go2_safety.pose.sources import open_pose_source
+from go2_safety.recording import open_camera_recording
+from perception.sources import open_source
 
 log = logging.getLogger(__name__)
 
@@ -85,16 +90,11 @@ def register_points(link, points: list[tuple[float, float]], stream=None, out=No
 
 def register_reference(cfg: Config, link, reference: str, timeout_s: float = 10.0) -> Registration:
     """One (odometry, arena) pose pair from the ``reference`` source (camera frames for aruco)."""
-    from go2_safety.pose.sources import open_pose_source
-
     src = open_pose_source(cfg, link.clock, source=reference, link=link).start()
     camera = None
     try:
         deadline = time.monotonic() + timeout_s
         if reference == "aruco":
-            from go2_safety.recording import open_camera_recording
-            from perception.sources import open_source
-
             camera = open_source(cfg, open_camera_recording(cfg.camera))
             frames = iter(camera)
         while True:
@@ -121,8 +121,6 @@ def register_reference(cfg: Config, link, reference: str, timeout_s: float = 10.
 
 def run_calibrate_robot(cfg: Config, out_path: str, points=None, reference: str | None = None,
                         settle_s: float = 0.5, stream=None) -> Registration:
-    from bridge import Go2Link
-
     with Go2Link(cfg.bridge) as link:  # never started: no Move is sent, only the state is read
         if points:
             reg = register_points(link, points, stream, settle_s=settle_s)
@@ -134,10 +132,6 @@ def run_calibrate_robot(cfg: Config, out_path: str, points=None, reference: str 
 
 
 def _cmd(args) -> int:
-    from go2_safety.config import load_config
-
-    from go2_safety.cli_args import prepare_out_file
-
     cfg = load_config(args.config)
     points = [parse_point(p) for p in args.points] if args.points else None
     prepare_out_file(args.out, (".yaml", ".yml"))  # before the robot is waited for
@@ -149,8 +143,6 @@ def _cmd(args) -> int:
 
 
 def register(reg) -> None:
-    from go2_safety.cli_args import real
-
     p = reg.command("calibrate-robot", "register the Go2's odometry frame in the arena (odom -> arena) for "
                     "pose.source odometry", _cmd)
     p.add_argument("--config", required=True, help="config YAML (bridge endpoints; camera and pose for --reference)")

@@ -17,6 +17,7 @@ import logging
 import time
 
 from go2_safety.config import Config
+from go2_safety.pose.odometry import DriftMonitor
 from go2_safety.pose.sources import check_pose_source, open_pose_source
 from go2_safety.pose.types import PoseSample
 
@@ -44,8 +45,6 @@ class LivePose:
         self.last_ms = 0.0  # wall time of the last for_frame (ArUco detection) [ms]
         odo = cfg.pose.odometry
         if self.name == "odometry" and odo.check_source != "none":
-            from go2_safety.pose.odometry import DriftMonitor
-
             self.check = open_pose_source(cfg, link.clock, source=odo.check_source, link=link)
             self.drift = DriftMonitor(odo.drift_warn_m)
 

@@ -11,8 +11,12 @@ from __future__ import annotations
 import logging
 import threading
 
+from bridge.transport import session_config
 from go2_safety.config import Config
 from go2_safety.errors import ConfigError, PoseError
+from go2_safety.pose.natnet_server import SimMotive
+from go2_safety.pose.types import PoseSample
+from go2_safety.pose.zenoh_source import encode_pose
 
 log = logging.getLogger(__name__)
 
@@ -20,10 +24,6 @@ log = logging.getLogger(__name__)
 class _ZenohTruth:
     def __init__(self, cfg: Config, sim) -> None:
         import zenoh
-
-        from go2_safety.pose.types import PoseSample
-        from go2_safety.pose.zenoh_source import encode_pose
-        from bridge.transport import session_config
 
         z, b = cfg.pose.zenoh, cfg.bridge
         zc = session_config(b, listen=z.listen, connect=z.connect or (() if z.listen else b.connect), mode="peer",
@@ -57,8 +57,6 @@ def start_sim_pose(cfg: Config, sim, source: str | None = None):
     """Start what the simulator publishes for ``source`` (default ``pose.source``); returns a closeable or None."""
     name = source or cfg.pose.source
     if name == "natnet":
-        from go2_safety.pose.natnet_server import SimMotive
-
         motive = SimMotive(cfg.pose.natnet, cfg.pose.sim).start(
             lambda: (lambda tr: (tr.x, tr.y, tr.yaw))(sim.truth()), sim.clock)
         log.info("simulated Motive: NatNet %d.%d %s on %s:%d, rigid body %d", *cfg.pose.sim.natnet_version,

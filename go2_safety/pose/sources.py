@@ -12,7 +12,12 @@ from collections.abc import Callable
 
 from go2_safety.config import Config
 from go2_safety.errors import ConfigError
+from go2_safety.pose.aruco import ArucoPoseSource
+from go2_safety.pose.natnet_client import NatNetPoseSource
+from go2_safety.pose.odometry import OdometryPoseSource, load_registration
+from go2_safety.pose.ros2_source import Ros2PoseSource
 from go2_safety.pose.types import PoseSample, PoseTracker
+from go2_safety.pose.zenoh_source import ZenohPoseSource
 
 
 class TruthPoseSource:
@@ -57,8 +62,6 @@ def check_pose_source(cfg: Config, source: str | None = None, *, simulator: bool
         raise ConfigError("--pose-source ros2 is not simulated in experiment dodgeball; "
                           "use natnet, aruco, zenoh, odometry (with a registration) or truth")
     if name == "odometry":
-        from go2_safety.pose.odometry import load_registration
-
         load_registration(cfg.pose.odometry.registration)
     elif name == "truth" and not simulator:
         raise ConfigError("pose.source 'truth' exists only in the simulator (experiment dodgeball); "
@@ -80,24 +83,14 @@ def open_pose_source(cfg: Config, clock, *, source: str | None = None, link=None
     name = source or cfg.pose.source
     p = cfg.pose
     if name == "natnet":
-        from go2_safety.pose.natnet_client import NatNetPoseSource
-
         return NatNetPoseSource(natnet or p.natnet, clock, max_extrapolation_s=p.extrapolate_max_s)
     if name == "aruco":
-        from go2_safety.pose.aruco import ArucoPoseSource
-
         return ArucoPoseSource(cfg, camera=camera, max_extrapolation_s=p.extrapolate_max_s)
     if name == "zenoh":
-        from go2_safety.pose.zenoh_source import ZenohPoseSource
-
         return ZenohPoseSource(cfg, clock, max_extrapolation_s=p.extrapolate_max_s)
     if name == "ros2":
-        from go2_safety.pose.ros2_source import Ros2PoseSource
-
         return Ros2PoseSource(cfg, clock, max_extrapolation_s=p.extrapolate_max_s)
     if name == "odometry":
-        from go2_safety.pose.odometry import OdometryPoseSource, load_registration
-
         reg = load_registration(p.odometry.registration)  # refuses without one
         if link is None:
             raise ConfigError("pose.source odometry needs the robot link (its SportModeState_)")

@@ -21,6 +21,7 @@ import numpy as np
 
 from go2_safety.cli_args import real, seed
 from go2_safety.errors import InputError
+from go2_safety.quadrotor import planner as qp
 from go2_safety.quadrotor.experiment import fig6_data, plot_fig6, run_monte_carlo, summarize
 from go2_safety.quadrotor.planner import KINDS, QuadPlannerSpec
 from go2_safety.quadrotor.sim import QuadScene, draw_scene, run_trial
@@ -105,8 +106,6 @@ def _experiment(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     """SUP-MARIO step time over the planner steps of paired trials (surrogate plant)."""
-    from go2_safety.quadrotor import planner as qp
-
     rng = np.random.default_rng(args.seed)
     ms: list[float] = []
     first: list[float] = []

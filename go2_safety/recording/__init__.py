@@ -9,6 +9,7 @@ from go2_safety.recording.messages import (
     pose_to_xyyaw,
 )
 from go2_safety.recording.reader import ChannelInfo, RecordedMessage, RecordingReader, RecoveryReport, read_messages
+from go2_safety.recording.rosbag import RosBagReader, is_ros_bag
 from go2_safety.recording.writer import Recorder
 
 
@@ -18,8 +19,6 @@ def open_recording(path, tf_child_frame: str | None = None):
 
     Both offer ``channels()``, ``messages()``, ``path`` and ``report``; ROS messages arrive
     converted to the Foxglove types (see :mod:`go2_safety.recording.rosbag`)."""
-    from go2_safety.recording.rosbag import RosBagReader, is_ros_bag
-
     if is_ros_bag(path):
         return RosBagReader(path, tf_child_frame=tf_child_frame)
     return RecordingReader(path)

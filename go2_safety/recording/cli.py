@@ -15,8 +15,15 @@ import numpy as np
 from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, real, seed
 from go2_safety.config import Config, load_config
 from go2_safety.errors import InputError
+from go2_safety.experiment.cli import _config as experiment_config
+from go2_safety.experiment.pipeline import CONTROLLERS
+from go2_safety.liveview.bench import bench_liveview
 from go2_safety.recording.reader import RecordingReader
+from go2_safety.recording.recover import recover
+from go2_safety.recording.ros2_export import export_ros2
+from go2_safety.recording.scenario_recording import record_scenario
 from go2_safety.recording.writer import Recorder
+from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World, load_scenario
 
 
 #: Latest log time a recording can hold: MCAP stamps are uint64 ns [s].
@@ -81,9 +88,6 @@ def _config(path: str | None) -> Config:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from go2_safety.recording.scenario_recording import record_scenario
-    from go2_safety.scene import ScenarioConfig, load_scenario
-
     cfg = _config(args.config)
     fps = args.fps or cfg.camera.fps
     if args.duration * fps > MAX_FRAMES:
@@ -137,8 +141,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    from go2_safety.recording.recover import recover
-
     RecordingReader(args.input)  # a missing or non-MCAP input is named first
     prepare_out_file(args.output, (".mcap",), "OUT")
     result = recover(args.input, args.output)
@@ -147,8 +149,6 @@ def _recover(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from go2_safety.recording.ros2_export import export_ros2
-
     RecordingReader(args.input)  # a missing or non-MCAP input is named first
     out = Path(args.ros2)
     if out.exists():
@@ -194,10 +194,6 @@ def _best(fn, repeats: int = 3) -> float:
 
 
 def _bench_live(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.cli import _config as experiment_config
-    from go2_safety.experiment.pipeline import CONTROLLERS
-    from go2_safety.liveview.bench import bench_liveview
-
     if args.controller not in CONTROLLERS:
         raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {args.controller!r}")
     res = bench_liveview(experiment_config(args.config), args.recording, args.controller, args.passes,
@@ -207,8 +203,6 @@ def _bench_live(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from go2_safety.scene import OverheadCamera, ScenarioConfig, SceneRenderer, World
-
     cfg = Config()
     sc = ScenarioConfig()
     renderer = SceneRenderer(sc, OverheadCamera.from_config(cfg.camera), cfg.camera.jpeg_quality)

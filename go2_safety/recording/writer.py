@@ -44,6 +44,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from go2_safety import __version__
 from go2_safety.config.recording import RecordingConfig
 from go2_safety.errors import InputError, RecordingError
+from go2_safety.liveview.server import ChannelSpec
 from go2_safety.recording import messages as m
 
 log = logging.getLogger(__name__)
@@ -115,8 +116,6 @@ class Recorder:
                 topic=topic, message_encoding=encoding, schema_id=sid)
         self._channels[topic] = (cid, schema_name, encoding)
         if self.live is not None:
-            from go2_safety.liveview.server import ChannelSpec
-
             self.live.advertise(ChannelSpec(topic, schema_name, sc_encoding, sc_data, encoding))
         return cid
 

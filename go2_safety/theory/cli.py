@@ -16,8 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from go2_safety.cli_args import count
+from go2_safety.config import ControllerConfig
 from go2_safety.errors import InputError
+from go2_safety.planning import make_planner
+from go2_safety.theory.bounds import cantelli_union_bound, freedman_bound, ville_bound
 from go2_safety.theory.fig2 import DEFAULT_EPSILONS, fig2_data, plot_fig2
+from go2_safety.theory.montecarlo import dcbf_exit_runs, obstacle_scenario, sup_mario_runs
+from go2_safety.theory.risk import RiskMonitor
+from go2_safety.theory.sup_mario import SupMario
 
 log = logging.getLogger(__name__)
 
@@ -54,13 +60,6 @@ def _fig2(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     from scipy.stats import beta
-
-    from go2_safety.config import ControllerConfig
-    from go2_safety.planning import make_planner
-    from go2_safety.theory.bounds import cantelli_union_bound, freedman_bound, ville_bound
-    from go2_safety.theory.montecarlo import dcbf_exit_runs, obstacle_scenario, sup_mario_runs
-    from go2_safety.theory.risk import RiskMonitor
-    from go2_safety.theory.sup_mario import SupMario
 
     t0 = time.perf_counter()
     mc = dcbf_exit_runs(alpha=0.9, runs=10_000, K=40)

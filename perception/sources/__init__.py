@@ -12,6 +12,9 @@ from go2_safety.config import Config
 from go2_safety.errors import ConfigError
 from perception.frames import FrameSource
 from perception.sources.mcap import McapSource, RecordingReader
+from perception.sources.opencv import OpenCVSource
+from perception.sources.ros2 import Ros2ImageSource
+from perception.sources.zenoh import ZenohSource
 
 
 def open_source(cfg: Config, recording: RecordingReader | None = None) -> FrameSource:
@@ -21,16 +24,10 @@ def open_source(cfg: Config, recording: RecordingReader | None = None) -> FrameS
     """
     cam = cfg.camera
     if cam.source == "opencv":
-        from perception.sources.opencv import OpenCVSource
-
         return OpenCVSource(cam.uri, cam.width, cam.height, cam.fps)
     if cam.source == "zenoh":
-        from perception.sources.zenoh import ZenohSource
-
         return ZenohSource.from_config(cfg)
     if cam.source == "ros2":
-        from perception.sources.ros2 import Ros2ImageSource
-
         return Ros2ImageSource.from_config(cfg)
     if cam.source == "mcap":
         if recording is None:

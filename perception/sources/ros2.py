@@ -15,6 +15,7 @@ import logging
 
 import zenoh
 
+from bridge.transport import session_config
 from go2_safety import ros2
 from go2_safety.config import Config
 from perception.frames import RawFrame
@@ -49,8 +50,6 @@ class Ros2ImageSource(ZenohSource):
     @classmethod
     def from_config(cls, cfg: Config) -> "Ros2ImageSource":
         """``camera.uri`` is the topic; ``camera.ros2_*`` pick the keys and type; endpoints of ``bridge``."""
-        from bridge.transport import session_config
-
         c = cfg.camera
         return cls(c.uri, f"sensor_msgs/msg/{c.ros2_msg}", c.ros2_keys, c.ros2_domain, c.ros2_namespace,
                    config=session_config(cfg.bridge, what="camera"), timeout_s=2.0 / c.fps + c.stale_s)

@@ -19,6 +19,7 @@ from collections.abc import Iterator
 import zenoh
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 
+from bridge.transport import session_config
 from go2_safety.config import Config
 from go2_safety.errors import BridgeError
 from go2_safety.image_messages import compressed_image
@@ -85,8 +86,6 @@ class ZenohSource:
         """Subscribe to ``camera.uri`` on a session built like every other one
         (:func:`bridge.transport.session_config`: the ``bridge`` section's endpoints, TLS,
         access control and endpoint rule)."""
-        from bridge.transport import session_config
-
         zc = session_config(cfg.bridge, what="camera")
         return cls(cfg.camera.uri, config=zc, timeout_s=2.0 / cfg.camera.fps + cfg.camera.stale_s)
 
