@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, real, seed
+from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, print_result, real, seed
 from go2_safety.config import Config, load_config
 from go2_safety.config.pose import POSE_SOURCES
 from go2_safety.errors import InputError
@@ -132,11 +132,7 @@ def _replay(args: argparse.Namespace) -> int:
                              progress=lambda t: bar.update(1), live=live)
     finally:
         bar.close()
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        for k, v in summary.items():
-            print(f"{k:>22}: {v}")
+    print_result(summary, args.json, "{k:>22}: {v}")
     return 0
 
 
@@ -174,11 +170,7 @@ def _bench_mpc(args: argparse.Namespace) -> int:
 
 def _bench_faults(args: argparse.Namespace) -> int:
     result = bench_faults(args.trials)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:>18}: {v}")
+    print_result(result, args.json, "{k:>18}: {v}")
     return 0
 
 

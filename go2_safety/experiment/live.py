@@ -52,7 +52,7 @@ from go2_safety.experiment.replay import replay_config
 from go2_safety.pose.runtime import LivePose
 from go2_safety.pose.sources import check_pose_source
 from go2_safety.recording import RecordingReader
-from perception.frames import RawFrame
+from perception.frames import RawFrame, put_newest
 from perception.sources import open_source
 from perception.sources.mcap import McapSource
 
@@ -106,15 +106,7 @@ class FrameFeed:
     def _run(self) -> None:
         try:
             for raw in self.source:
-                while True:
-                    try:
-                        self._q.put_nowait(raw)
-                        break
-                    except queue.Full:
-                        try:
-                            self._q.get_nowait()  # the newest frame matters
-                        except queue.Empty:
-                            pass
+                put_newest(self._q, raw)
         except Exception as err:  # noqa: BLE001 - a source failure is a camera loss, reported by the loop
             self.error = f"{type(err).__name__}: {err}"
             log.error("camera source failed: %s", self.error)
