@@ -16,32 +16,22 @@ from go2_safety.pose.aruco import ArucoPoseSource
 from go2_safety.pose.natnet_client import NatNetPoseSource
 from go2_safety.pose.odometry import OdometryPoseSource, load_registration
 from go2_safety.pose.ros2_source import Ros2PoseSource
-from go2_safety.pose.types import PoseSample, PoseTracker
+from go2_safety.pose.types import PolledPoseSource, PoseSample
 from go2_safety.pose.zenoh_source import ZenohPoseSource
 
 
-class TruthPoseSource:
+class TruthPoseSource(PolledPoseSource):
     """The simulator's exact pose (``truth``): the perfect-pose baseline; refused on a real robot."""
 
     name = "truth"
 
     def __init__(self, truth_fn: Callable[[], tuple[float, float, float, float]], max_extrapolation_s: float = 0.1) -> None:
+        super().__init__(max_extrapolation_s)
         self.truth_fn = truth_fn  # -> (t [s], x [m], y [m], yaw [rad])
-        self.tracker = PoseTracker(max_extrapolation_s)
 
-    def start(self) -> "TruthPoseSource":
-        return self
-
-    def on_frame(self, stamp: float, image) -> None:
-        return None
-
-    def pose_at(self, t: float) -> PoseSample | None:
+    def sample(self) -> PoseSample:
         ts, x, y, yaw = self.truth_fn()
-        self.tracker.update(PoseSample(ts, x, y, yaw, self.name))
-        return self.tracker.at(t)
-
-    def close(self) -> None:
-        return None
+        return PoseSample(ts, x, y, yaw, self.name)
 
 
 class _Passive:
