@@ -100,8 +100,6 @@ class _Layout:
 class FullLayout(_Layout):
     """States, inputs and slack as variables; dynamics as equality rows (any model)."""
 
-    dual_blocks = (("dyn", 0), ("box", 0))
-
     def __init__(self, spec: MPCSpec) -> None:
         super().__init__(spec)
         s, mdl = spec, spec.model
@@ -222,7 +220,6 @@ class PositionLayout(_Layout):
         N, n, m, d, nh, ns, pos = self.N, self.n, self.m, self.d, self.nh, self.ns, self.pos
         self.dual_blocks = (("box", m),)
         Am, Binv = np.asarray(mdl.A, dtype=np.float64), np.linalg.inv(np.asarray(mdl.B, dtype=np.float64))
-        self._Am, self._Binv = Am, Binv
         self._BinvT, self._AmT = Binv.T.copy(), Am.T.copy()
         Dr = 1.0 / np.abs(Binv).max(axis=1)
         C, CA = Dr[:, None] * Binv, Dr[:, None] * (Binv @ Am)
