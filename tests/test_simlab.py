@@ -106,7 +106,9 @@ def test_two_process_dry_run_dodges_records_and_ends_with_stopmove(tmp_path):
     # faster than the ramp can make it (2.94 m/s)
     rel = [m for m in truth if m.message["t_since_release"] is not None]
     world = np.array([m.message["world_t"] for m in rel])
-    wall = np.array([m.message["wall"] for m in rel])  # Unix time of the loop step the world was stepped to
+    # seconds since the release of the loop step the world was stepped to (monotonic: the wall clock
+    # of this machine is adjusted while it runs)
+    wall = np.array([m.message["t_since_release"] for m in rel])
     assert np.abs((world - world[0]) - (wall - wall[0])).max() < 0.05
     ball = np.array([m.message["ball_position"][:2] for m in rel])
     j = np.searchsorted(wall, wall + 0.5)
