@@ -30,12 +30,22 @@ from pathlib import Path
 import numpy as np
 
 from bridge.clock import wait_for
+from bridge.faultproxy import TcpProxy
 from bridge.guard import Guard
+from bridge.guard_client import GuardClient
 from bridge.requests import Api
 from bridge.rig import ReceivedRequests, planner_probe, rig_config, robot_and_guard, stream_commands, streamed_moves
 from bridge.sim import SimGo2
-from bridge.transport import loopback_endpoint
-from go2_safety.config import Config
+from bridge.transport import loopback_endpoint, session_config
+from go2_safety.config import Config, load_config
+from go2_safety.config.bridge import EStopConfig
+from go2_safety.experiment.live import run_live
+from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.experiment.replay import replay_config
+from go2_safety.pose.natnet_server import SimMotive
+from go2_safety.recording import RecordingReader
+from perception.sources.mcap import McapSource
+from perception.sources.zenoh import encode_compressed_image
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "data" / "recordings" / "dodgeball_seed0.mcap"
@@ -46,8 +56,6 @@ def robot_guard_and_motive(cfg: Config) -> Iterator[tuple[SimGo2, Guard, Receive
     """The rig (:func:`bridge.rig.robot_and_guard` on ``cfg.bridge``) and a simulated Motive
     serving the robot's true arena pose; yields (sim, guard, received requests, ``cfg`` with
     its pose source pointed at that Motive)."""
-    from go2_safety.pose.natnet_server import SimMotive
-
     with robot_and_guard(cfg.bridge) as (sim, guard, seen), \
             SimMotive(cfg.pose.natnet.replace(command_port=0), cfg.pose.sim) as motive:
         motive.start(lambda: (lambda tr: (tr.x, tr.y, tr.yaw))(sim.truth()), sim.clock)
@@ -61,15 +69,6 @@ def _stats(values: list[float]) -> dict:
 
 
 def bench_dead_camera(trials: int = 3, skipped: list[str] | None = None) -> list[float]:
-    from go2_safety.config import load_config
-    from go2_safety.experiment.live import run_live
-    from go2_safety.experiment.pipeline import Pipeline
-    from go2_safety.experiment.replay import replay_config
-    from go2_safety.recording import RecordingReader
-    from perception.sources.mcap import McapSource
-    from bridge.transport import session_config
-    from perception.sources.zenoh import encode_compressed_image
-
     import zenoh
 
     reader = RecordingReader(SHIPPED)
@@ -153,9 +152,6 @@ def _streaming_client(client, guard, seen) -> Iterator[bool]:
 
 
 def bench_lost_planner_link(trials: int = 3) -> list[float]:
-    from bridge.faultproxy import TcpProxy
-    from bridge.guard_client import GuardClient
-
     out = []
     for _ in range(trials):
         bcfg = rig_config()
@@ -173,8 +169,6 @@ def bench_lost_planner_link(trials: int = 3) -> list[float]:
 
 
 def bench_lost_robot_peer(trials: int = 3) -> list[float]:
-    from bridge.guard_client import GuardClient
-
     out = []
     for _ in range(trials):
         bcfg = rig_config()
@@ -192,9 +186,6 @@ def bench_lost_robot_peer(trials: int = 3) -> list[float]:
 
 def bench_estop(presses: int = 10) -> list[float]:
     import can
-
-    from bridge.guard_client import GuardClient
-    from go2_safety.config.bridge import EStopConfig
 
     est = EStopConfig(enabled=True, interface="virtual", channel=f"bench-faults-{os.getpid()}", action="damp")
     bcfg = rig_config(estop=est)

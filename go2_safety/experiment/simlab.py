@@ -40,12 +40,22 @@ from typing import Literal
 
 import numpy as np
 
+from bridge.faultproxy import TcpProxy
+from bridge.guard import Guard
+from bridge.requests import Api, parse_move
+from bridge.sim import SimGo2
 from go2_safety.config import Config
-from go2_safety.errors import InputError
+from go2_safety.errors import ConfigError, InputError
 from go2_safety.experiment.outcome import check_truth
+from go2_safety.experiment.simlab_faults import FAULT_KEY, FAULT_KINDS, FREEZE_KEY, FaultWatch
+from go2_safety.pose.simulate import start_sim_pose
+from go2_safety.recording import Recorder
 from go2_safety.scene import OverheadCamera, SceneRenderer, World
+from go2_safety.scene.operator import configure_for_scenario
 from go2_safety.scene.renderer import RobotMarker
 from go2_safety.scene.scenario import ScenarioConfig
+from perception.pipeline import check_prompts
+from perception.sources.zenoh import encode_compressed_image
 
 log = logging.getLogger(__name__)
 
@@ -59,8 +69,6 @@ def live_config(cfg: Config, scenario: ScenarioConfig, camera_key: str = "go2_sa
     """The configuration ``run`` uses against sim-lab: the simulated camera's calibration
     (floor homography and pinhole intrinsics of the rendered camera), prompts and the ramp
     polygon of ``scenario``, ``camera.source: zenoh`` on ``camera_key``, the pose source."""
-    from go2_safety.scene.operator import configure_for_scenario
-
     cam = OverheadCamera.from_config(cfg.camera)
     hom = cam.pixel_to_plane_homography(0.0)
     hom = hom / hom[2, 2]
@@ -99,10 +107,6 @@ def check_scene_prompts(cfg: Config, scenario: ScenarioConfig, scene: str = "thi
     exactly that derivation and that the prompt segmenter accepts it on the scene's first frame
     (:func:`perception.pipeline.check_prompts`). Raises :class:`ConfigError` naming the field and
     the fix (``sim-lab --seed N --write-config PATH``)."""
-    from go2_safety.errors import ConfigError
-    from perception.pipeline import check_prompts
-    from go2_safety.scene.operator import configure_for_scenario
-
     want, have = configure_for_scenario(cfg, scenario).perception, cfg.perception
     fix = (f"write the live config for {scene} with `go2-safety sim-lab --scenario ... --seed N --write-config "
            "PATH` (the seed sim-lab runs with) and give both sim-lab and run that file")
@@ -203,12 +207,6 @@ class SimLab:
 
     # --- lifecycle --------------------------------------------------------------------
     def start(self) -> "SimLab":
-        from bridge.faultproxy import TcpProxy
-        from bridge.guard import Guard
-        from bridge.sim import SimGo2
-        from go2_safety.experiment.simlab_faults import FAULT_KEY, FREEZE_KEY, FaultWatch
-        from go2_safety.pose.simulate import start_sim_pose
-
         check_scene_prompts(self.cfg, self.scenario, self.scene)  # run's prompts must be this scene's
         b = self.cfg.bridge
         prefix = b.guard.prefix.strip("/")
@@ -260,8 +258,6 @@ class SimLab:
         self.close()
 
     def _on_request(self, req, t: float) -> None:
-        from bridge.requests import Api, parse_move
-
         api = req.header.identity.api_id
         move = parse_move(req) if api == Api.MOVE else None
         if api == Api.MOVE:
@@ -278,8 +274,6 @@ class SimLab:
             self.watch.on_request(api, move, time.monotonic())
 
     def _on_trigger(self, sample) -> None:
-        from go2_safety.experiment.simlab_faults import FAULT_KINDS
-
         kind = sample.payload.to_bytes().decode("utf-8", "replace").strip()
         if kind not in FAULT_KINDS:
             log.warning("sim-lab: ignored fault trigger %r (one of %s)", kind[:40], ", ".join(FAULT_KINDS))
@@ -319,9 +313,6 @@ class SimLab:
     # --- the camera and the judge -------------------------------------------------------
     def run(self) -> SimLabResult:
         """Render, publish, judge until the window ends; returns the verdict as it ended (a copy)."""
-        from go2_safety.recording import Recorder
-        from perception.sources.zenoh import encode_compressed_image
-
         cfg, sc, opt, res = self.cfg, self.scenario, self.options, self.result
         # the world releases the ball at its first step after the trigger
         world = World(sc.replace(release_time=0.0))

@@ -33,6 +33,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from bridge.requests import Api
 from go2_safety.config import Config
 
 __all__ = ["FAULT_KINDS", "FaultWatch", "expected_stop"]
@@ -122,8 +123,6 @@ class FaultWatch:
 
     def on_request(self, api: int, move, t: float) -> None:
         """Every request the robot received: api id, the Move tuple (or None), receipt [s, monotonic]."""
-        from bridge.requests import Api
-
         with self._lock:
             for f in self.faults:
                 if t <= f.t:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from go2_safety.planning.field_query import warm_up as warm_field
+
 _CACHE: dict[str, object] = {}
 
 
@@ -168,7 +170,6 @@ def warm_up() -> None:
     global _WARM
     if _WARM:
         return
-    from go2_safety.planning.field_query import warm_up as warm_field
 
     N, n = 2, 2
     xs, us, eye = np.zeros((N + 1, n)), np.zeros((N, n)), np.eye(n)
