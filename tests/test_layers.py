@@ -154,3 +154,21 @@ def test_the_exempt_perception_modules_exist():
     """A renamed CLI/bench module must not silently widen the exemption to nothing."""
     for name in PERCEPTION_APPS:
         assert _is_module(name), name
+
+
+#: The only project imports allowed inside functions (issue 19 item 7): each loads torch, an
+#: optional heavy dependency, and only when its code path is chosen (a GPU Poisson device, the
+#: CNN segmenter). Every other project import sits at module top, where a reader and an IDE see it.
+FUNCTION_LEVEL_ALLOWED = {
+    ("poisson_h.bench", "poisson_h.multigrid"),
+    ("poisson_h.problem", "poisson_h.multigrid"),
+    ("perception.pipeline", "perception.segmentation.cnn"),
+}
+
+
+def test_project_imports_sit_at_module_top_except_the_torch_paths():
+    found = {(i.module, i.target) for i in IMPORTS if i.in_function}
+    extra = sorted(f"{m} imports {t} inside a function" for m, t in found - FUNCTION_LEVEL_ALLOWED)
+    assert not extra, "move these imports to the module top (or, for an optional heavy dependency, add them " \
+                      "to FUNCTION_LEVEL_ALLOWED with the reason):\n" + "\n".join(extra)
+    assert FUNCTION_LEVEL_ALLOWED <= found, f"stale allowances: {sorted(FUNCTION_LEVEL_ALLOWED - found)}"
