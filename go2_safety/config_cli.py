@@ -9,6 +9,11 @@ import yaml
 
 from go2_safety.cli_args import seed
 from go2_safety.config import load_config
+from go2_safety.errors import InputError
+from go2_safety.experiment.pipeline import planner_input_box
+from go2_safety.experiment.simlab import check_scene_prompts
+from go2_safety.scene import load_scenario
+from perception.pipeline import check_prompts
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -32,15 +37,10 @@ def _check_prompts(cfg, args: argparse.Namespace) -> list[str]:
     (whose prompts must then be that scene's, as the experiment derives them). ConfigError if refused."""
     from pathlib import Path
 
-    from go2_safety.errors import InputError
-
     p = cfg.perception
     if args.seed is not None and not args.scenario:
         raise InputError("config check: --seed draws a scene of --scenario; give --scenario too")
     if args.scenario:
-        from go2_safety.experiment.simlab import check_scene_prompts
-        from go2_safety.scene import load_scenario
-
         sc = load_scenario(args.scenario)
         scene = f"the scene of {args.scenario}"
         if args.seed is not None:
@@ -49,8 +49,6 @@ def _check_prompts(cfg, args: argparse.Namespace) -> list[str]:
         return [f"prompts and ramp polygon: those of {scene}; the prompt segmenter accepts them on its first frame"
                 if p.segmenter == "prompt" else f"ramp polygon: that of {scene}"]
     if p.segmenter == "prompt" and p.prompt_image:
-        from perception.pipeline import check_prompts
-
         check_prompts(cfg, Path(p.prompt_image).read_bytes(), f"perception.prompt_image {p.prompt_image}")
         return [f"prompts: the prompt segmenter accepts them on perception.prompt_image {p.prompt_image}"]
     if p.segmenter == "prompt":
@@ -61,8 +59,6 @@ def _check_prompts(cfg, args: argparse.Namespace) -> list[str]:
 
 def _limits_lines(cfg) -> list[str]:
     """What the planner plans with and what the bridge clamps to: both from ``bridge.body_limits()``."""
-    from go2_safety.experiment.pipeline import planner_input_box
-
     lim = cfg.bridge.body_limits()
     lo, hi = planner_input_box(cfg, 0.0)
     lines = [f"bridge clamps body commands to vx {list(lim['vx'])}, vy {list(lim['vy'])} m/s, yaw rate "

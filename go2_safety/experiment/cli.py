@@ -8,12 +8,29 @@ import json
 import sys
 from pathlib import Path
 
+from bridge.clock import wait_for
+from bridge.transport import session_config
 from go2_safety.cli_args import count, prepare_out_dir, prepare_out_file, print_result, real, seed
 from go2_safety.config import Config, load_config
-from go2_safety.errors import InputError
 from go2_safety.config.pose import POSE_SOURCES
+from go2_safety.errors import InputError
+from go2_safety.experiment.bench import bench_pipeline, planner_on_recording
+from go2_safety.experiment.campaign import CampaignSpec, run_campaign
+from go2_safety.experiment.faultbench import bench_faults
+from go2_safety.experiment.live import run_live
+from go2_safety.experiment.nodes import run_perception_node, run_planner_node
 from go2_safety.experiment.pipeline import CONTROLLERS
+from go2_safety.experiment.rehearsal import rehearse
+from go2_safety.experiment.replay import ReplayOptions, replay
+from go2_safety.experiment.report import plot_h_over_time, plot_snapshots, table
+from go2_safety.experiment.simlab import RELEASE_KEY, SimLab, SimLabOptions, write_live_config
+from go2_safety.experiment.simlab_faults import FAULT_KEY
+from go2_safety.experiment.sweep import default_variants, run_sweep, sweep_table
 from go2_safety.liveview import add_foxglove_argument, open_live_view
+from go2_safety.planning.bench import bench_mpc
+from go2_safety.pose.sources import check_pose_source
+from go2_safety.recording import IMAGE_SCHEMAS, RecordingReader, open_recording, pick_topic
+from go2_safety.scene import OverheadCamera, load_scenario, scenario_from_dict
 
 DEFAULT_RECORDING = "data/recordings/dodgeball_seed0.mcap"
 READY_LINE = "sim-lab: ready"  #: sim-lab's first stdout line once it serves (the verdict is the last)
@@ -37,12 +54,6 @@ def _progress(total: int, desc: str):
 
 
 def _dodgeball(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.campaign import CampaignSpec, run_campaign
-    from go2_safety.experiment.report import plot_h_over_time, plot_snapshots, table
-    from go2_safety.scene import load_scenario, scenario_from_dict
-
-    from go2_safety.pose.sources import check_pose_source
-
     cfg = _config(args.config)
     if args.no_latency:
         cfg = cfg.replace(latency=cfg.latency.replace(
@@ -76,7 +87,6 @@ def _dodgeball(args: argparse.Namespace) -> int:
         bar.close()
     logs = result.pop("logs")
     first = {c: rs[0].log for c, rs in logs.items()}
-    from go2_safety.scene import OverheadCamera
 
     sc0 = logs[controllers[0]][0].log.scenario
     figs = [str(plot_h_over_time(first, out / "fig5_h_over_time.png",
@@ -94,8 +104,6 @@ def _dodgeball(args: argparse.Namespace) -> int:
 
 
 def _sweep(cfg: Config, base, args: argparse.Namespace, out: Path) -> int:
-    from go2_safety.experiment.sweep import default_variants, run_sweep, sweep_table
-
     variants = default_variants(cfg)
     bar = _progress(args.trials * len(variants), "trials")
     try:
@@ -113,9 +121,6 @@ def _sweep(cfg: Config, base, args: argparse.Namespace, out: Path) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.replay import ReplayOptions, replay
-    from go2_safety.recording import IMAGE_SCHEMAS, open_recording, pick_topic
-
     cfg = _config(args.config)
     out = Path(args.out) if args.out else Path("out/replay") / (Path(args.recording).stem + "_annotated.mcap")
     prepare_out_file(out, (".mcap",))
@@ -136,8 +141,6 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.live import run_live
-
     cfg = load_config(args.config)
     with open_live_view(args.foxglove, cfg.liveview) as live:
         return run_live(cfg, controller=args.controller, assume_yes=args.yes, duration_s=args.duration, live=live,
@@ -145,8 +148,6 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _node(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.nodes import run_perception_node, run_planner_node
-
     cfg = load_config(args.config)
     if args.node_command == "perception":
         return run_perception_node(cfg, args.prefix, args.duration)
@@ -154,8 +155,6 @@ def _node(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.bench import bench_pipeline
-
     result = bench_pipeline(_config(args.config), args.recording, args.controller, args.repeat,
                             min_frames=args.frames)
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
@@ -163,10 +162,6 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _bench_mpc(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.bench import planner_on_recording
-    from go2_safety.planning.bench import bench_mpc
-    from go2_safety.recording import RecordingReader
-
     recording = None if args.recording == "none" else args.recording
     if recording is not None:
         RecordingReader(recording).channels()  # a missing or broken recording fails now, not after the bench
@@ -178,17 +173,12 @@ def _bench_mpc(args: argparse.Namespace) -> int:
 
 
 def _bench_faults(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.faultbench import bench_faults
-
     result = bench_faults(args.trials)
     print_result(result, args.json, "{k:>18}: {v}")
     return 0
 
 
 def _sim_lab(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.simlab import SimLab, SimLabOptions, write_live_config
-    from go2_safety.scene import load_scenario
-
     sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
     scene = f"the scene of {args.scenario or 'configs/scenarios/dodgeball.yaml'}"
     if args.seed is not None:
@@ -226,11 +216,6 @@ def _sim_lab_send(args: argparse.Namespace) -> int:
     """Put one trigger to a running sim-lab (``--send release`` or a fault kind) and exit."""
     import zenoh
 
-    from bridge.clock import wait_for
-    from bridge.transport import session_config
-    from go2_safety.experiment.simlab import RELEASE_KEY
-    from go2_safety.experiment.simlab_faults import FAULT_KEY
-
     cfg = load_config(args.config or (_ROOT / "configs" / "sim_live.yaml"))
     prefix = cfg.bridge.guard.prefix.strip("/")
     key, payload = (f"{prefix}/{RELEASE_KEY}", b"") if args.send == "release" else (f"{prefix}/{FAULT_KEY}", args.send.encode())
@@ -246,9 +231,6 @@ def _sim_lab_send(args: argparse.Namespace) -> int:
 
 
 def _rehearse(args: argparse.Namespace) -> int:
-    from go2_safety.experiment.rehearsal import rehearse
-    from go2_safety.scene import load_scenario
-
     cfg = _config(args.config)
     sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
     prepare_out_dir(args.out)

@@ -48,6 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge import Go2Link, Lockstep, ManualClock, SimGo2
+from bridge.clock import wait_for
 from bridge.transport import loopback_endpoint
 from go2_safety.config import Config
 from go2_safety.config.latency import LatencyConfig
@@ -59,6 +61,10 @@ from go2_safety.experiment.pipeline import Pipeline
 from go2_safety.experiment.report import FIG5_TIMES
 from go2_safety.experiment.timeline import FrameTiming, PoseHistory, boundaries
 from go2_safety.experiment.trial_log import TrialLog
+from go2_safety.pose.natnet_server import SimMotive
+from go2_safety.pose.sources import open_pose_source
+from go2_safety.pose.types import PoseSample
+from go2_safety.pose.zenoh_source import encode_pose
 from go2_safety.scene import OverheadCamera, SceneRenderer, ScenarioConfig, World, WorldState
 from go2_safety.scene.operator import configure_for_scenario
 from go2_safety.scene.renderer import RenderedFrame, RobotMarker
@@ -148,14 +154,10 @@ class TrialPose:
 
     def __init__(self, stack: ExitStack, config: Config, name: str, clock, link, sim, endpoint: str,
                  seed: int, label: str) -> None:
-        from go2_safety.pose.sources import open_pose_source
-
         self.config, self.name, self.sim, self.label = config, name, sim, label
         self.motive, self._zpub = None, None
         natnet_cfg = None
         if name == "natnet":
-            from go2_safety.pose.natnet_server import SimMotive
-
             ncfg = config.pose.natnet.replace(server="127.0.0.1", local="127.0.0.1",
                                               command_port=0, multicast=False)
             self.motive = stack.enter_context(SimMotive(ncfg, config.pose.sim, seed=seed))
@@ -173,8 +175,6 @@ class TrialPose:
         self.source.start()
         link.set_pose_provider(_pose_provider(self.source), self.config.pose.stale_s)
         if self.name == "zenoh":
-            from bridge.clock import wait_for
-
             key = self.config.pose.zenoh.key
             self._zpub = self.sim.session.declare_publisher(key)
             if not wait_for(lambda: self._zpub.matching_status.matching, 5.0):
@@ -190,9 +190,6 @@ class TrialPose:
         if self.motive is not None:
             self.motive.publish(tr.t, (tr.x, tr.y, tr.yaw))
         else:
-            from go2_safety.pose.types import PoseSample
-            from go2_safety.pose.zenoh_source import encode_pose
-
             self._zpub.put(encode_pose(PoseSample(tr.t, tr.x, tr.y, tr.yaw, "sim")))
         if not self.source.tracker.wait_count(n + 1, 2.0):
             log.warning("trial %s: %s pose at %.3f s not received", self.label, self.name, tr.t)
@@ -392,8 +389,6 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         live: a :class:`go2_safety.liveview.LiveView` fed with the recording's channels.
         pose_source: overrides ``config.pose.source`` (natnet, aruco, odometry, zenoh, truth).
     """
-    from bridge import Go2Link, Lockstep, ManualClock, SimGo2
-
     if tuple(config.arena.goal) != tuple(scenario.robot_start):  # the robot holds where it starts (paper Sec. V)
         config = config.replace(arena=config.arena.replace(goal=tuple(scenario.robot_start)))
     lat, dt = config.latency, 1.0 / config.camera.fps

@@ -44,11 +44,20 @@ from pathlib import Path
 
 import yaml
 
+from bridge.events import EventLog
+from bridge.guard_client import GuardClient
 from go2_safety.config import Config
 from go2_safety.errors import BridgeError, SafetyStop
 from go2_safety.experiment.annotations import AnnotatedRecorder
 from go2_safety.experiment.pipeline import Pipeline
-from perception.frames import put_newest
+from go2_safety.experiment.replay import replay_config
+from go2_safety.experiment.simlab_faults import FREEZE_KEY
+from go2_safety.pose.runtime import LivePose
+from go2_safety.pose.sources import check_pose_source
+from go2_safety.recording import RecordingReader
+from perception.frames import RawFrame, put_newest
+from perception.sources import open_source
+from perception.sources.mcap import McapSource
 
 log = logging.getLogger(__name__)
 
@@ -122,8 +131,6 @@ class _Restamp:
         self.source = source
 
     def __iter__(self):
-        from perception.frames import RawFrame
-
         for raw in self.source:
             now = time.monotonic()
             yield RawFrame(now, raw.payload, now, time.time())
@@ -163,12 +170,6 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
     on the guard's session): the loop then hangs, as a stuck solver, and the guard's watchdog must stop
     the robot (``go2-safety run --rehearsal-faults``, dress rehearsals only; off, nothing is subscribed).
     """
-    from bridge.events import EventLog
-    from bridge.guard_client import GuardClient
-    from go2_safety.pose.runtime import LivePose
-    from go2_safety.pose.sources import check_pose_source
-    from perception.sources import open_source
-
     pose_source = check_pose_source(cfg, pose_source)  # refused before anything moves
     cfg = cfg.replace(pose=cfg.pose.replace(source=pose_source))
 
@@ -180,9 +181,6 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         # A dry run from a recording: frames paced at their recorded rate and stamped on
         # arrival, so the pipeline sees them as a live camera; what the config lacks for
         # that recording (homography, prompts) comes from the recording as in `replay`.
-        from go2_safety.experiment.replay import replay_config
-        from go2_safety.recording import RecordingReader
-        from perception.sources.mcap import McapSource
 
         reader = RecordingReader(cfg.camera.uri)
         cfg = replay_config(cfg, reader, cfg.camera.topic)
@@ -210,8 +208,6 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
             print("after a stop: press Enter to re-arm", flush=True)
         freeze, freeze_sub = threading.Event(), None
         if rehearsal_faults:
-            from go2_safety.experiment.simlab_faults import FREEZE_KEY
-
             key = f"{cfg.bridge.guard.prefix.strip('/')}/{FREEZE_KEY}"
             freeze_sub = client.session.declare_subscriber(key, lambda _s: freeze.set())
             log.warning("rehearsal faults on: a put to %s freezes this planner (dress rehearsals only)", key)

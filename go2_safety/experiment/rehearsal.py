@@ -29,7 +29,10 @@ import yaml
 
 from go2_safety.config import Config
 from go2_safety.errors import InputError
+from go2_safety.experiment.dodgeball import run_trial
 from go2_safety.experiment.simlab import live_config
+from go2_safety.experiment.simlab_faults import FAULT_KINDS
+from go2_safety.recording import read_messages
 from go2_safety.scene.scenario import ScenarioConfig
 
 log = logging.getLogger(__name__)
@@ -38,8 +41,6 @@ __all__ = ["rehearse"]
 
 
 def _run_stats(mcap_dir: Path) -> dict:
-    from go2_safety.recording import read_messages
-
     files = sorted(mcap_dir.glob("run_*.mcap"))
     if not files:
         return {"recording": None}
@@ -63,8 +64,6 @@ def _run_stats(mcap_dir: Path) -> dict:
 def _lockstep(cfg: Config, sc: ScenarioConfig, controller: str, trial_seed: int) -> dict:
     """The lock-stepped experiment's trial on the same scene draw and trial seed (``experiment
     dodgeball --controller C --seed S --no-record``, trial i, 4 s): its verdict beside the rehearsal's."""
-    from go2_safety.experiment.dodgeball import run_trial
-
     s = run_trial(cfg, sc, controller, duration_s=4.0, mcap_path=None, trial_seed=trial_seed).log.summary()
     return {k: s.get(k) for k in ("success", "failure", "failure_t", "min_clearance_m", "min_wall_margin_m",
                                   "t_first_avoid_s", "peak_command_mps", "latency_ms_p50")}
@@ -80,8 +79,6 @@ def rehearse(cfg: Config, scenario: ScenarioConfig, trials: int, seed: int, out_
     (trial i injects the (i mod n)-th) ``fault_after_s`` [s] after the release; such a trial
     succeeds when the documented stop was observed. ``lockstep``: also run each scene through
     the lock-stepped experiment (:func:`_lockstep`) and report both."""
-    from go2_safety.experiment.simlab_faults import FAULT_KINDS
-
     faults = [] if fault is None else [fault] if isinstance(fault, str) else list(fault)
     if not 1 <= trials <= 1000:
         raise InputError(f"--trials must lie in [1, 1000], got {trials}")
