@@ -90,7 +90,7 @@ latency:                      # project: what the simulated closed loop charges 
   camera_s: 0.020             # project: capture -> frame at the pipeline: exposure + readout + transport [s]
   compute: cpu                # project: each frame's measured pipeline CPU time is charged
   compute_budget_s: 0.015     # project: charged per frame when compute = budget [s]
-  frame_queue: 2              # project: frames waiting while the pipeline is busy, oldest dropped
+  frame_queue: 1              # project: the pipeline always takes the newest frame (as `run`
 
 recording:
   enabled: true

@@ -60,7 +60,7 @@ latency:                      # what the simulated closed loop charges (experime
   camera_s: 0.020             # capture -> frame at the pipeline: exposure + readout + transport [s]
   compute: cpu                # cpu: each frame's measured pipeline CPU time | wall | budget (bit-reproducible)
   compute_budget_s: 0.015     # charged per frame when compute = budget [s]
-  frame_queue: 2              # frames waiting while the pipeline is busy, oldest dropped (as `run`'s FrameFeed)
+  frame_queue: 1              # frames waiting while the pipeline is busy, oldest dropped: 1 = newest wins (as `run`'s FrameFeed)
 
 recording:
   enabled: true

@@ -244,7 +244,7 @@ latency:
   camera_s: 0.02
   compute: cpu
   compute_budget_s: 0.015
-  frame_queue: 4
+  frame_queue: 1
 pose:
   source: natnet
   stale_s: 0.1

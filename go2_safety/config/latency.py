@@ -20,7 +20,9 @@ class LatencyConfig(Section):
     runs) and goes out on the bridge's next Move tick; the simulated Go2 adds
     ``bridge.sim.latency_s``. Frames that arrive while the pipeline is busy wait in a queue of
     ``frame_queue`` (the oldest is dropped when it is full), as ``go2-safety run`` reads them
-    (``experiment.live.FrameFeed``: 2 frames).
+    (``experiment.live.FrameFeed`` holds the same ``frame_queue`` frames; the default 1 means
+    the pipeline always takes the newest frame: a busy pipeline never works on a frame older
+    than one that has already arrived).
     """
 
     camera_s: NonNegFloat = Field(
@@ -33,6 +35,6 @@ class LatencyConfig(Section):
         0.015, description="pipeline time charged per frame when compute = budget [s]"
     )
     frame_queue: int = Field(
-        2, ge=1, le=64, description="frames buffered while the pipeline is busy; oldest dropped (1: newest wins); "
-        "go2-safety run's FrameFeed holds 2 [-]"
+        1, ge=1, le=64, description="frames buffered while the pipeline is busy; oldest dropped (1: newest wins); "
+        "the simulated loop and go2-safety run's FrameFeed both hold this many [-]"
     )

@@ -96,9 +96,13 @@ class FrameFeed:
     control loop. ``ended`` is set when the source is exhausted or raised (``error``).
     """
 
-    def __init__(self, source) -> None:
+    def __init__(self, source, depth: int = 1) -> None:
+        """``depth``: frames held while the loop is busy, the oldest dropped (``latency.frame_queue``;
+        1: the loop always takes the newest frame)."""
+        if depth < 1:
+            raise ValueError(f"FrameFeed depth must be >= 1, got {depth}")
         self.source = source
-        self._q: queue.Queue = queue.Queue(maxsize=2)
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
         self.ended = threading.Event()
         self.error = ""
         self._thread = threading.Thread(target=self._run, name="frame-feed", daemon=True)
@@ -215,7 +219,7 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         rec = (AnnotatedRecorder(out if cfg.recording.enabled else None, cfg, controller, {"mode": "live"}, live=live)
                if cfg.recording.enabled or live is not None else None)
         wall_offset = time.time() - time.monotonic()
-        feed = FrameFeed(source).start()
+        feed = FrameFeed(source, cfg.latency.frame_queue).start()
         u, hold = (0.0, 0.0), True
         had_field, lost, armed, solved = False, False, False, 0
         t_end = None if duration_s is None else time.monotonic() + duration_s  # from the first control step
