@@ -121,11 +121,15 @@ def warm_up(config: Config, scenario: ScenarioConfig, controller: str) -> None:
     pipe = Pipeline(config, controller, yaw=scenario.robot_yaw)
     dt = 1.0 / config.camera.fps
     t_floor = scenario.release_time + math.sqrt(2.0 * scenario.release_distance / scenario.ramp_acceleration) + 0.2
-    pose = (*scenario.robot_start, scenario.robot_yaw)
-    for k in range(int(t_floor / dt) + 4):
+    x0, y0 = scenario.robot_start
+    # Past the ball's arrival on the floor and while the robot moves (a sidestep at 0.6 m/s with a
+    # small heading change), so that the kernels only a dodge reaches are compiled here too: a
+    # kernel compiled inside a trial is charged to its simulated clock (seconds, in a fresh checkout).
+    for k in range(int((t_floor + 1.0) / dt)):
         st = world.state() if k == 0 else world.step(dt)
         if k < 2 or k * dt > t_floor:
-            pipe.step(k * dt, renderer.render(st).jpeg, pose)
+            s = max(0.0, k * dt - t_floor)
+            pipe.step(k * dt, renderer.render(st).jpeg, (x0 - 0.6 * s, y0, scenario.robot_yaw + 0.05 * s))
     _WARM.add(controller)
 
 
