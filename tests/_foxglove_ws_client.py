@@ -100,6 +100,17 @@ class FoxgloveClient:
         payload = bytes(frame[13:])
         return Received(ch["topic"], ch["schemaName"], log_time, self._decode(cid, payload), payload)
 
+    def poll_until(self, done, deadline: float, on_message, poll_s: float = 1.0) -> None:
+        """Poll until ``done()`` or ``deadline`` (time.monotonic()); each decoded message goes to
+        ``on_message(Received)``; a poll that times out is retried."""
+        while not done() and time.monotonic() < deadline:
+            try:
+                r = self.poll(poll_s)
+            except TimeoutError:
+                continue
+            if r is not None:
+                on_message(r)
+
     def wait_for_topics(self, topics, deadline: float) -> None:
         while not set(topics) <= set(self.topics()):
             if time.monotonic() > deadline:

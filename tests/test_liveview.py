@@ -193,14 +193,8 @@ def test_sim_go2_streams_the_simulated_robot(tmp_path):
         with connect_when_up(f"ws://127.0.0.1:{port}", time.monotonic() + 120) as client:
             client.wait_for_topics(["/sim/pose", "/sim/state", "/sim/scene"], time.monotonic() + 60)
             client.subscribe(["/sim/pose", "/sim/state"])
-            deadline = time.monotonic() + 60
-            while len(got) < 2 and time.monotonic() < deadline:
-                try:
-                    r = client.poll(1.0)
-                except TimeoutError:
-                    continue
-                if r is not None:
-                    got[r.topic] = r.message
+            client.poll_until(lambda: len(got) >= 2, time.monotonic() + 60,
+                              lambda r: got.__setitem__(r.topic, r.message))
     finally:
         proc.terminate()  # SIGTERM: the simulator closes its session and the live view
         _, stderr = proc.communicate(timeout=60)

@@ -119,14 +119,7 @@ def test_nothing_is_built_or_sent_for_channels_no_client_subscribes_to(monkeypat
             for k in range(4, 8):
                 view.defer(rec.write_grid, "/g", float(k), arrays[k], (0.0, 0.0), 0.05)
             got = []
-            deadline = time.monotonic() + 30
-            while len(got) < 4 and time.monotonic() < deadline:
-                try:
-                    r = client.poll(1.0)
-                except TimeoutError:
-                    continue
-                if r is not None:
-                    got.append(r.message)
+            client.poll_until(lambda: len(got) >= 4, time.monotonic() + 30, lambda r: got.append(r.message))
     assert built == [0.0, 4.0, 5.0, 6.0, 7.0]
     assert len(got) == 4
     for k, g in zip(range(4, 8), got):
@@ -170,14 +163,8 @@ def test_without_a_file_a_subscribed_client_gets_the_file_bytes(tmp_path, build)
                     client.wait_for_topics(topics, time.monotonic() + 60)
                     _subscribe_until_live(client, view, topics)
                     subscribed_from = msg.stamp
-            deadline = time.monotonic() + 30
-            while time.monotonic() < deadline and (not view.idle() or len(got.get("/planner/command", [])) < 2):
-                try:
-                    r = client.poll(0.5)
-                except TimeoutError:
-                    continue
-                if r is not None:
-                    got.setdefault(r.topic, []).append(r.payload)
+            client.poll_until(lambda: view.idle() and len(got.get("/planner/command", [])) >= 2,
+                              time.monotonic() + 30, lambda r: got.setdefault(r.topic, []).append(r.payload), 0.5)
             while True:  # what is left in the socket
                 try:
                     r = client.poll(0.5)
