@@ -65,6 +65,12 @@ class ControllerConfig(Section):
     osqp_eps: PositiveFloat = Field(1e-4, description="OSQP absolute and relative tolerance [-]")
     osqp_max_iter: int = Field(1000, ge=10, le=1_000_000, description="OSQP iteration cap; beyond it the step may fail -> stop [-]")
     backend: Literal["osqp", "ipopt"] = Field("osqp", description="QP/NLP backend")
+    replan: Literal["frame", "tick"] = Field(
+        "frame",
+        description="when the closed loop plans: once per camera frame, after its h ('frame'), or at every "
+        "command tick of the bridge (bridge.rate_hz) from the newest pose on the newest h ('tick', as the "
+        "authors' Go2 code re-solves on a 4 ms timer between frames); replays plan per frame",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> "ControllerConfig":

@@ -88,29 +88,42 @@ class AnnotatedRecorder:
             log.warning("/camera/image: frames are not JPEG/PNG/WebP bytes (they start %s); not recorded",
                         bytes(jpeg[:8]).hex(" "))
 
-    def frame(self, stamp: float, jpeg: bytes | None, pose, cmd, pipeline, at: float | None = None) -> None:
+    def frame(self, stamp: float, jpeg: bytes | None, pose, cmd, pipeline, at: float | None = None,
+              with_command: bool = True) -> None:
         """One pipeline step: the image, the pose used, grids (every n-th), scene, command, diagnostics.
 
         ``stamp``: the frame's capture time [s] (the image's and its annotations' log time);
         ``at``: when the pipeline's outputs became available [s] (their log time; default ``stamp``).
+        ``with_command=False``: ``cmd``'s plan is drawn, but its command and diagnostics are
+        recorded on their own (:meth:`command`, ``controller.replan: tick``).
         The pipeline's outputs are taken by reference (they are fresh or read-only per frame).
         """
         camera = getattr(getattr(getattr(pipeline, "perception", None), "pipeline", None), "camera", None)
-        args = (stamp, jpeg, pose, cmd, pipeline.last_perception, pipeline.field, camera, at)
+        self._dispatch(self._frame, stamp, jpeg, pose, cmd, pipeline.last_perception, pipeline.field, camera, at,
+                       with_command)
+
+    def command(self, t: float, cmd, field) -> None:
+        """A command sent at t [s] (log time) that was planned on ``field``: /planner/command and
+        /planner/diagnostics (their ``stamp`` is the capture of the frame the field came from)."""
+        self._dispatch(self._command, float(t), cmd, field)
+
+    def _dispatch(self, fn, *args) -> None:
+        """fn(*args) on the publisher thread (deferred), or here inside one live-view hold."""
         if self._defer is not None:
-            self._defer(self._frame, *args)
+            self._defer(fn, *args)
             return
         hold = getattr(self.live, "hold", None)
         if hold is None:
-            self._frame(*args)
+            fn(*args)
             return
-        hold()  # the live view's publisher wakes once, after the frame's last message
+        hold()  # the live view's publisher wakes once, after the last message
         try:
-            self._frame(*args)
+            fn(*args)
         finally:
             self.live.release()
 
-    def _frame(self, stamp: float, jpeg: bytes | None, pose, cmd, p, field, camera, at: float | None) -> None:
+    def _frame(self, stamp: float, jpeg: bytes | None, pose, cmd, p, field, camera, at: float | None,
+               with_command: bool = True) -> None:
         rec, arena = self.rec, self.config.arena
         self._write_image(stamp, jpeg)
         capture = stamp
@@ -130,8 +143,8 @@ class AnnotatedRecorder:
         # Entities with fixed ids, written every frame (possibly empty), so nothing stale stays on screen.
         centroids = np.zeros((0, 2)) if p is None else np.asarray(p.centroids, dtype=float).reshape(-1, 2)
         plan = cmd.plan if cmd.plan.shape[0] > 1 else np.array([[x, y], [x, y]])
-        want_scene, want_diag = rec.wants("/scene"), rec.wants("/planner/diagnostics")
-        if want_scene or want_diag or rec.wants("/camera/annotations"):  # (a file wants everything)
+        want_scene = rec.wants("/scene")
+        if want_scene or rec.wants("/camera/annotations"):  # (a file wants everything)
             resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
             active = np.flatnonzero(resid <= ACTIVE_TOL)
             active_xy = cmd.plan[active + 1] if active.size else np.zeros((0, 2))
@@ -146,11 +159,21 @@ class AnnotatedRecorder:
         vx_m, vy_m = self._velocity.update(stamp, x, y)
         rec.write_json("/robot/velocity", stamp, {"stamp": stamp, "vx": vx_m, "vy": vy_m, "speed": float(np.hypot(vx_m, vy_m)),
                                                    "source": "successive poses"}, VELOCITY_SCHEMA)
+        if with_command:
+            self._command(stamp, cmd, field, capture)
+
+    def _command(self, stamp: float, cmd, field, capture: float | None = None) -> None:
+        """/planner/command and /planner/diagnostics at log time ``stamp`` [s]; ``capture``: the
+        answered frame's capture time (default: the command's own stamp)."""
+        rec = self.rec
+        capture = float(cmd.capture_stamp) if capture is None else capture
         rec.write_json("/planner/command", stamp, {"stamp": capture, "vx": float(cmd.u[0]), "vy": float(cmd.u[1]),
                                                     "speed": float(np.hypot(cmd.u[0], cmd.u[1])),
                                                     "status": cmd.status}, COMMAND_SCHEMA)
-        if not want_diag:
+        if not rec.wants("/planner/diagnostics"):
             return
+        resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
+        active = np.flatnonzero(resid <= ACTIVE_TOL)
         rec.write_json("/planner/diagnostics", stamp, {
             "stamp": capture, "controller": self.controller, "alpha": self.alpha, "h": _finite(cmd.h),
             "solve_time_s": cmd.timings_ms.get("planner", 0.0) * 1e-3,

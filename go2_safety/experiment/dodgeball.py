@@ -13,7 +13,10 @@ when it is free (frames arriving meanwhile wait in a bounded queue, the oldest d
 the frame's capture time from what the source has received by then, and the frame's command
 becomes available after the charged compute (its measured CPU or wall time, or a budget);
 the bridge sends it on its next Move tick, and the simulated Go2 acts
-``bridge.sim.latency_s`` after receipt. The simulation is lock-stepped
+``bridge.sim.latency_s`` after receipt. With ``controller.replan: tick`` the frames only
+update h, and the planner runs at every Move tick from the pose source's estimate for that
+tick on the newest h done by then; its command goes out on the next tick (the authors' Go2
+code re-solves its MPC on a timer between frames, :class:`~go2_safety.experiment.frame_loop.TickPlanner`). The simulation is lock-stepped
 (:class:`bridge.Lockstep`) over the real Zenoh wire, one step between consecutive boundaries
 of the merged timeline of the camera's captures and the bridge's Move ticks at
 ``bridge.rate_hz`` (as the live guard streams them), so a command goes out at the first tick
@@ -56,9 +59,10 @@ from go2_safety.config import Config
 from go2_safety.config.latency import LatencyConfig
 from go2_safety.errors import BridgeError
 from go2_safety.experiment.annotations import AnnotatedRecorder
-from go2_safety.experiment.frame_loop import FrameJob, FrameProcessor, FrameScheduler
+from go2_safety.experiment.frame_loop import FrameJob, FrameProcessor, FrameScheduler, TickJob, TickPlanner
 from go2_safety.experiment.outcome import TruthCheck, check_truth
 from go2_safety.experiment.pipeline import Pipeline
+from go2_safety.experiment.stages import CommandMsg
 from go2_safety.experiment.report import FIG5_TIMES
 from go2_safety.experiment.timeline import FrameTiming, PoseHistory, boundaries
 from go2_safety.experiment.trial_log import TrialLog
@@ -215,17 +219,27 @@ class TrialRecording:
             self.recorder.write_json("/truth/ground_truth", t, _truth_record(t, robot, state, truth),
                                      "go2_safety.GroundTruth")
 
-    def command(self, job: FrameJob, pipeline: Pipeline) -> None:
-        """A frame's command (at the instant it is ready) and the error of the pose it used."""
+    def command(self, job: FrameJob, pipeline: Pipeline, drawn: CommandMsg | None = None) -> None:
+        """A frame's outputs (at the instant they are ready) and the error of the pose it used.
+        ``drawn``: under ``controller.replan: tick``, the newest tick plan, drawn with the frame
+        (tick commands are recorded when they are sent, :meth:`tick_command`)."""
         if self.recorder is None:
             return
         ft, pose, truth = job.timing, job.pose, job.truth_pose
-        self.recorder.frame(ft.capture, None, pose, job.command, pipeline, at=ft.ready)
+        if drawn is None:
+            self.recorder.frame(ft.capture, None, pose, job.command, pipeline, at=ft.ready)
+        else:
+            self.recorder.frame(ft.capture, None, pose, drawn, pipeline, at=ft.ready, with_command=False)
         self.recorder.write_json("/pose/error", ft.ready, {
             "stamp": ft.capture, "source": self.pose_source, "pose_used": list(pose), "pose_stamp": job.pose_stamp,
             "truth": list(truth), "error_m": job.pose_error,
             "yaw_error_rad": float(np.remainder(pose[2] - truth[2] + np.pi, 2 * np.pi) - np.pi)},
             "go2_safety.PoseError")
+
+    def tick_command(self, t: float, job: TickJob) -> None:
+        """A tick's plan, sent at t [s]: /planner/command and /planner/diagnostics."""
+        if self.recorder is not None:
+            self.recorder.command(t, job.command, job.field)
 
     def link_record(self, t_end: float, faults: list[str], events) -> None:
         """The link's faults (at the end) and every stop, re-arm, rejection, peer loss (simulated time)."""
@@ -317,9 +331,10 @@ class TrialLoop:
 
     def __init__(self, scene: TrialScene, pipeline: Pipeline, link, sim, processor: FrameProcessor,
                  recording: TrialRecording, tlog: TrialLog, latency: LatencyConfig, dt: float,
-                 fault: FaultHook | None) -> None:
+                 fault: FaultHook | None, planner: TickPlanner | None = None) -> None:
         self.scene, self.pipeline, self.link, self.sim = scene, pipeline, link, sim
         self.processor, self.recording, self.tlog = processor, recording, tlog
+        self.planner = planner  # controller.replan: tick (None: each frame's command is sent)
         self.frames = FrameScheduler(processor.begin, self.command_ready, latency.frame_queue)
         self.camera_s, self.dt, self.fault = latency.camera_s, dt, fault
         self.timings: list[FrameTiming] = []
@@ -328,7 +343,12 @@ class TrialLoop:
     def command_ready(self, job: FrameJob) -> None:
         """A frame's command is ready: its pose error is kept and it is recorded."""
         self.pose_errors.append(job.pose_error)
-        self.recording.command(job, self.pipeline)
+        if self.planner is None:
+            self.recording.command(job, self.pipeline)
+            return
+        self.planner.field_ready(job)
+        newest = self.planner.pending or self.planner.effective
+        self.recording.command(job, self.pipeline, job.command if newest is None else newest.command)
 
     def capture(self, k: int, b: float, robot) -> None:
         """Capture k at b [s]: the fault hook, the camera frame to the pipeline, the truth check and log."""
@@ -349,12 +369,19 @@ class TrialLoop:
         self.recording.ground_truth(b, robot, state, truth)
 
     def tick(self, b: float) -> None:
-        """The Move tick at b [s]: every command ready by then goes to the bridge."""
+        """The Move tick at b [s]: every command ready by then goes to the bridge (with a
+        :class:`TickPlanner`: its plan from the last tick, and it plans the next)."""
+        if self.planner is not None:
+            job = self.planner.tick(b)
+            if job is not None:
+                self.link.submit(float(job.command.u[0]), float(job.command.u[1]), stamp=job.ready)
+                self.recording.tick_command(b, job)
+            return
         for job in self.frames.due(b):
             self.link.submit(float(job.command.u[0]), float(job.command.u[1]), stamp=job.timing.ready)
 
     def _log(self, truth: TruthCheck, robot, state: WorldState) -> None:
-        eff = self.frames.effective
+        eff = self.frames.effective if self.planner is None else getattr(self.planner.effective, "command", None)
         status = eff.status if eff is not None else "no-command"
         if self.processor.no_pose:
             status = "no-pose"
@@ -424,8 +451,10 @@ def run_trial(config: Config, scenario: ScenarioConfig, controller: str, *, dura
         pose.start(link)
         pipeline = _prepared_pipeline(config, scenario, controller, scene, start, dt)
         truth_history = PoseHistory()
-        processor = FrameProcessor(pose.source, pipeline, truth_history, lat)
-        loop = TrialLoop(scene, pipeline, link, sim, processor, recording, tlog, lat, dt, fault)
+        per_tick = config.controller.replan == "tick"
+        processor = FrameProcessor(pose.source, pipeline, truth_history, lat, plan=not per_tick)
+        planner = TickPlanner(pose.source, pipeline, lat) if per_tick else None
+        loop = TrialLoop(scene, pipeline, link, sim, processor, recording, tlog, lat, dt, fault, planner)
         stepper = LinkStepper(lock, link, sim, clock, label)
         for i, (b, k, is_tick) in enumerate(timeline):
             b_next = timeline[i + 1][0] if i + 1 < len(timeline) else duration_s

@@ -165,8 +165,12 @@ class PlanningStage:
         self.field_stamp = -np.inf   # its capture stamp [s]
 
     def step(self, p: ObstacleLayers, robot_pose: Pose, now: float,
-             timings: dict[str, float] | None = None) -> CommandMsg:
-        """``p``: a PerceptionResult (in-process, or decoded by the planner node); ``robot_pose`` (x, y, yaw); ``now`` [s]."""
+             timings: dict[str, float] | None = None, plan: bool = True) -> CommandMsg:
+        """``p``: a PerceptionResult (in-process, or decoded by the planner node); ``robot_pose`` (x, y, yaw); ``now`` [s].
+
+        ``plan=False``: only the safety field is updated (``controller.replan: tick``, where
+        :meth:`plan` runs at the command ticks); the message then carries no command (status
+        'field', zero velocity, never sent)."""
         wall0 = time.perf_counter()
         timings = {} if timings is None else timings
         stamp = float(p.stamp)
@@ -176,23 +180,45 @@ class PlanningStage:
                 self.field = self.safety.step(p, yaw=float(pose[2]) if pose.size >= 3 and np.isfinite(pose[2]) else None)
                 self.field_stamp = stamp
                 timings["poisson"] = (time.perf_counter() - wall0) * 1e3
-            if self.field is None or now - self.field_stamp > self.config.camera.stale_s:
-                return _zero(stamp, "stale", p.detail or "no fresh safety field", timings)
+        except Exception as err:  # noqa: BLE001 - any stage fault must end in a zero command
+            return _failed(stamp, err, timings)
+        if not plan:
+            return _zero(stamp, "field", p.detail, timings)
+        return self.plan(self.field, self.field_stamp, robot_pose, now, stamp, timings, p.detail)
+
+    def plan(self, field: SafetyFunction | None, field_stamp: float, robot_pose: Pose, now: float,
+             stamp: float | None = None, timings: dict[str, float] | None = None, detail: str = "") -> CommandMsg:
+        """The command at ``now`` [s] from ``robot_pose`` (x, y, yaw) on ``field`` (from the frame
+        captured at ``field_stamp`` [s]), with the safety rules of the module docstring: no
+        field, or one older than ``camera.stale_s``, or a planner failure -> zero velocity.
+        ``stamp``: the message's stamp (default ``field_stamp``, the capture of the frame it rests
+        on; ``now`` when there is no field yet)."""
+        timings = {} if timings is None else timings
+        if stamp is None:
+            stamp = float(field_stamp) if field is not None else float(now)
+        if field is None or now - field_stamp > self.config.camera.stale_s:
+            return _zero(stamp, "stale", detail or "no fresh safety field", timings)
+        try:
             w = time.perf_counter()
             pose = np.asarray(robot_pose, dtype=float)
-            res = self.planner.step(self.field, pose[:2], now, float(pose[2]) if pose.shape[0] > 2 else None)
+            res = self.planner.step(field, pose[:2], now, float(pose[2]) if pose.shape[0] > 2 else None)
             timings["planner"] = (time.perf_counter() - w) * 1e3
         except Exception as err:  # noqa: BLE001 - any stage fault must end in a zero command
-            if isinstance(err, Go2SafetyError):
-                log.error("planning failed on the frame at %.3f s: %s -> zero command", stamp, err)
-            else:
-                log.exception("planning raised on the frame at %.3f s -> zero command", stamp)
-            return _zero(stamp, "error", f"{type(err).__name__}: {err}", timings)
+            return _failed(stamp, err, timings)
         u = np.asarray(res.u, dtype=float).reshape(-1)[:2]
         if res.status == "failed" or not np.all(np.isfinite(u)):
             return _zero(stamp, "failed", "planner failed", timings, float(res.h_value))
         plan = np.asarray(res.plan, dtype=float)
         return CommandMsg(stamp, u, res.status, float(res.h_value), plan[:, :2], float(res.slack), timings)
+
+
+def _failed(stamp: float, err: Exception, timings: dict[str, float]) -> CommandMsg:
+    """A stage that raised: logged (a library error as one line, anything else with its traceback), zero command."""
+    if isinstance(err, Go2SafetyError):
+        log.error("planning failed on the frame at %.3f s: %s -> zero command", stamp, err)
+    else:
+        log.error("planning raised on the frame at %.3f s -> zero command", stamp, exc_info=err)
+    return _zero(stamp, "error", f"{type(err).__name__}: {err}", timings)
 
 
 class Pipeline:
@@ -211,10 +237,11 @@ class Pipeline:
         return self.planning.field
 
     def step(self, stamp: float, image: Payload, robot_pose: Pose, now: float | None = None,
-             received: float | None = None) -> CommandMsg:
+             received: float | None = None, plan: bool = True) -> CommandMsg:
         """Process one frame captured at ``stamp`` [s]; plan from ``robot_pose`` (x, y, yaw) at ``now``.
 
         ``received`` is the frame's receipt time on the stamp's clock (live sources), for staleness.
+        ``plan=False``: perception and h only (see :meth:`PlanningStage.step`).
         """
         wall0 = time.perf_counter()
         now = stamp if now is None else now
@@ -227,6 +254,6 @@ class Pipeline:
             return _zero(stamp, "error", f"{type(err).__name__}: {err}", timings)
         self.last_perception = p
         timings.update({k: v for k, v in p.timings_ms.items() if k != "total"})
-        cmd = self.planning.step(p, robot_pose, now, timings)
+        cmd = self.planning.step(p, robot_pose, now, timings, plan)
         timings["total"] = (time.perf_counter() - wall0) * 1e3
         return cmd

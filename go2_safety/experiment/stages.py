@@ -40,7 +40,8 @@ class CommandMsg:
     Attributes:
         capture_stamp: camera capture time of the frame this command answers [s].
         u: (2,) world-frame velocity command [m/s] (zeros unless status is solved/slack).
-        status: planner status ('solved', 'slack', 'failed') or 'stale' / 'error'.
+        status: planner status ('solved', 'slack', 'failed') or 'stale' / 'error', or 'field' (a frame
+            that only updated h: ``controller.replan: tick`` plans at the command ticks).
         h: perceived h at the robot at capture time [m] (NaN when no field).
         plan: (N+1, 2) planned positions [m] (empty when none).
         slack: largest DCBF slack of the solution [m].
