@@ -55,10 +55,13 @@ controller:
   alpha: 0.9231               # DESIGN: alpha = exp(-0.8 * 0.1) = 0.92312 per step [-]; mpc uses 0 (DESIGN, paper Sec. II-B)
   sqp_iters: 5                # DESIGN: 5 SQP iterations per solve on OSQP, h linearised around the previous plan
   backend: osqp               # DESIGN: OSQP
-  q_pos: 10.0                 # project: stage weight on position error [1/m^2]
-  q_terminal: 200.0           # DESIGN: terminal weight 20x the stage weight (20 * q_pos) [1/m^2]
-  r_vel: 1.0                  # project: stage weight on velocity [s^2/m^2]
-  v_max: 1.5                  # project: input bound per axis [m/s]
+  replan: tick                # PoissonTRO src/main.cpp: the MPC re-solves on a 4 ms timer from the newest OptiTrack
+                              # pose on the newest h, between frames (its own callback group); here at every Move
+                              # tick (bridge.rate_hz), the command streamed on the next tick
+  q_pos: 1.0                  # PoissonTRO inc/mpc_cbf.h: Px = I, the stage cost on position error [1/m^2]
+  q_terminal: 20.0            # DESIGN / inc/mpc_cbf.h: terminal weight 20x the stage weight (20 * q_pos) [1/m^2]
+  r_vel: 1.0                  # PoissonTRO inc/mpc_cbf.h: Pu = I, the stage cost on velocity [s^2/m^2]
+  v_max: 1.5                  # project: input bound per axis [m/s] (the authors' QP has none; the bridge clamps to the Go2's limits)
   warm_start: blend           # DESIGN: warm start = 0.5 * previous plan + 0.5 * straight line to the goal ...
   warm_start_blend: 0.5       # DESIGN: ... weight 0.5 on the previous plan [-]
   warm_start_noise: 0.05      # DESIGN: ... plus a uniform random offset of up to 0.05 m (breaks the head-on symmetry) [m]

@@ -60,9 +60,11 @@ def test_no_confirmation_without_a_terminal(tmp_path, capsys):
     assert "controller: mpc-dcbf" in out.out and "--yes" in out.err
 
 
-def test_dry_run_streams_moves_then_stop_move_and_records(tmp_path):
+@pytest.mark.parametrize("replan", ["frame", "tick"])
+def test_dry_run_streams_moves_then_stop_move_and_records(tmp_path, replan):
     ep = loopback_endpoint()
     cfg = _dry_run_config(tmp_path, ep)
+    cfg = cfg.replace(controller=cfg.controller.replace(replan=replan))
     from go2_safety.experiment.pipeline import Pipeline
     from go2_safety.experiment.replay import replay_config
     from perception.sources.mcap import McapSource
@@ -102,7 +104,11 @@ def test_dry_run_streams_moves_then_stop_move_and_records(tmp_path):
     ch = RecordingReader(mcaps[0]).channels()
     # 2 s at 60 fps, less the frames before the first robot state arrived and those the loop
     # skipped for newer ones while busy (it always plans on the newest frame)
-    assert ch["/camera/image"].count >= 10 and ch["/planner/command"].count == ch["/camera/image"].count
+    assert ch["/camera/image"].count >= 10
+    if replan == "frame":  # a command per frame
+        assert ch["/planner/command"].count == ch["/camera/image"].count
+    else:  # a plan at the loop's wake-ups (at most bridge.rate_hz), at least one per frame, each recorded
+        assert ch["/planner/command"].count >= ch["/camera/image"].count
     assert assert_images_open_in_foxglove(mcaps[0])["/camera/image"] == ch["/camera/image"].count
     # the live view (--foxglove) got every recorded channel with the file's schemas, message for message
     assert {s.topic: s.schema_name for s in live.specs} == {t: c.schema_name for t, c in ch.items()}

@@ -241,6 +241,8 @@ def test_paper_preset_holds_the_authors_values():
     assert (c.horizon, c.dt, c.sqp_iters, c.backend) == (10, 0.1, 5, "osqp")
     assert c.alpha == pytest.approx(math.exp(-0.8 * 0.1), abs=1e-4)
     assert c.q_terminal == pytest.approx(20 * c.q_pos)
+    assert (c.q_pos, c.r_vel) == (1.0, 1.0)  # PoissonTRO inc/mpc_cbf.h: Px = Pu = I, terminal 20 Px
+    assert c.replan == "tick"  # PoissonTRO src/main.cpp: the MPC re-solves on a timer between frames
     assert (c.warm_start, c.warm_start_blend, c.warm_start_noise) == ("blend", 0.5, 0.05)
     assert (c.dcbf_op_form, c.kp, c.cbf_gain, c.issf, c.issf_epsilon) == ("closed-form", 0.5, 0.8, True, 100.0)
     spec = spec_from_config(c.replace(kind="mpc"))

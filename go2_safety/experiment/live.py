@@ -14,7 +14,10 @@ this host's monotonic clock (sources map foreign stamps, see
 wall-clock capture time, events' wall time).
 
 The loop wakes on every frame and at least every ``POLL_S``: each wake-up sends the
-guard a command (the heartbeat). Safety rules here, besides the pipeline's own:
+guard a command (the heartbeat). With ``controller.replan: tick`` a frame only updates h,
+and the planner runs on the wake-ups, at most ``bridge.rate_hz`` times a second, from the
+pose source's estimate for that instant on the newest h (the authors' Go2 code re-solves
+between frames on a timer). Safety rules here, besides the pipeline's own:
 
 * every command carries how long its safety field stays fresh (``valid_s``): the guard
   streams Move(0,0,0) after that, whatever this process does;
@@ -222,6 +225,8 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
         feed = FrameFeed(source, cfg.latency.frame_queue).start()
         u, hold = (0.0, 0.0), True
         had_field, lost, armed, solved = False, False, False, 0
+        per_tick, t_plan, drawn = cfg.controller.replan == "tick", -1e9, None
+        tick_s = 1.0 / cfg.bridge.rate_hz
         t_end = None if duration_s is None else time.monotonic() + duration_s  # from the first control step
         try:
             while t_end is None or time.monotonic() < t_end:
@@ -240,24 +245,37 @@ def run_live(cfg: Config, controller: str | None = None, assume_yes: bool = Fals
                         u, hold = (0.0, 0.0), True  # no robot state or arena pose yet: a safety zero
                     else:
                         pose = used.pose
-                        cmd = pipeline.step(raw.stamp, raw.payload, pose, now=now, received=raw.received)
+                        cmd = pipeline.step(raw.stamp, raw.payload, pose, now=now, received=raw.received,
+                                            plan=not per_tick)
                         cmd.timings_ms["pose"] = robot_pose.last_ms
                         cmd.timings_ms["total"] = cmd.timings_ms.get("total", 0.0) + robot_pose.last_ms
-                        u, hold = (float(cmd.u[0]), float(cmd.u[1])), not cmd.fresh
+                        if per_tick:  # this frame's h is fresh; the plan comes at the wake-ups
+                            fresh = pipeline.planning.field_stamp == raw.stamp
+                        else:
+                            u, hold, fresh = (float(cmd.u[0]), float(cmd.u[1])), not cmd.fresh, cmd.fresh
                         # WARM_FRAMES frames in a row that the whole pipeline solved (warm: segmenter built,
                         # perception, Poisson and planner kernels compiled, the warm-started solve too), not a
                         # gap report of the source nor a frame that went stale while it compiled: arm the guard
-                        solved = solved + 1 if cmd.fresh else 0
-                        if not armed and solved >= WARM_FRAMES:
+                        solved = solved + 1 if fresh else 0
+                        if not armed and solved >= WARM_FRAMES and (not per_tick or not hold):
                             print(client.rearm("run (operator confirmed)"), flush=True)
                             armed = True
                         if rec is not None:
                             wall = raw.wall if getattr(raw, "wall", None) is not None else raw.stamp + wall_offset
                             rec.frame(wall, raw.payload if isinstance(raw.payload, (bytes, bytearray)) else None,
-                                      pose, cmd, pipeline)
+                                      pose, cmd if drawn is None else drawn, pipeline, with_command=not per_tick)
                             rec.write_json("/pose/used", wall, {
                                 "stamp": raw.stamp, "source": used.source, "pose": list(pose), "pose_stamp": used.stamp,
                                 "measured_age_s": robot_pose.source.tracker.age(now)}, "go2_safety.PoseUsed")
+                if per_tick and now - t_plan >= tick_s - 1e-4:  # the planner between frames
+                    t_plan, at = now, robot_pose.at(now)
+                    if at is None or client.latest_state() is None:
+                        u, hold = (0.0, 0.0), True
+                    else:
+                        drawn = pipeline.planning.plan(pipeline.field, pipeline.planning.field_stamp, at.pose, now)
+                        u, hold = (float(drawn.u[0]), float(drawn.u[1])), not drawn.fresh
+                        if rec is not None:
+                            rec.command(now + wall_offset, drawn, pipeline.field)
                 field_age = now - pipeline.planning.field_stamp
                 had_field |= pipeline.field is not None
                 if had_field and field_age > stale_s and not lost:

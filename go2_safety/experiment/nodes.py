@@ -105,10 +105,13 @@ class PlannerNode:
             return self._cond.wait_for(lambda: self.received >= count, timeout)
 
     def step(self, now: float) -> CommandMsg | None:
-        """Plan on the newest perception message (None when none arrived since the last step)."""
+        """Plan on the newest perception message (None when none arrived since the last step).
+        ``controller.replan: tick``: a message only updates h, and every step plans from the
+        pose at ``now`` on the newest h (None before the first field)."""
         with self._cond:
             msg, self._latest = self._latest, None
-        if msg is None:
+        per_tick = self.stage.config.controller.replan == "tick"
+        if msg is None and not (per_tick and self.stage.field is not None):
             return None
         state = self.link.latest_state()
         if state is None:
@@ -121,7 +124,10 @@ class PlannerNode:
             robot_pose = used.pose
         else:
             robot_pose = (state.x, state.y, state.yaw)
-        cmd = self.stage.step(msg, robot_pose, now, dict(msg.timings_ms))
+        if msg is not None:
+            cmd = self.stage.step(msg, robot_pose, now, dict(msg.timings_ms), plan=not per_tick)
+        if per_tick:
+            cmd = self.stage.plan(self.stage.field, self.stage.field_stamp, robot_pose, now)
         self.link.submit(float(cmd.u[0]), float(cmd.u[1]), stamp=now, hold=not cmd.fresh)
         return cmd
 
@@ -185,7 +191,7 @@ def run_planner_node(config: Config, controller: str | None = None, prefix: str 
                      duration_s: float | None = None) -> int:
     """``<prefix>/perception`` -> planner -> the guard (``go2-safety guard``: streaming, watchdog)
     until Ctrl-C / ``duration_s``. Between perception messages the last command is sent again
-    every 10 ms (the planner's heartbeat)."""
+    every 10 ms (the planner's heartbeat); with ``controller.replan: tick`` it re-plans then instead."""
     if config.pose.source == "aruco":
         raise ConfigError("node planner: pose.source aruco needs the camera frames, which the planner node does not "
                           "see; use natnet, or zenoh with the pose published from the camera computer")

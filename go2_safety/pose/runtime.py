@@ -68,6 +68,10 @@ class LivePose:
             self.drift.check(now, used, self.check.pose_at(t))
         return used
 
+    def at(self, now: float) -> PoseSample | None:
+        """The source's estimate for ``now`` [s] (between frames: ``controller.replan: tick``)."""
+        return self.source.pose_at(now)
+
     def close(self) -> None:
         self.source.close()
         if self.check is not None:
