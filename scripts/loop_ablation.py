@@ -19,7 +19,12 @@ average-flux forcing, the true pose). VARIANT joins factors with '+':
 * ``shift1``: the RTI warm start shifted by one whole planner step per solve, whatever elapsed;
 * ``flux``: average-flux forcing instead of the guidance default;
 * ``truth``: the true pose instead of the simulated motion capture;
-* ``pushV``: the ball pushed onto the ramp at V m/s instead of released at rest.
+* ``pushV``: the ball pushed onto the ramp at V m/s instead of released at rest;
+* ``frameplan``: ``controller.replan: frame`` (the planner once per frame, after its h, as the
+  paper preset did until 18 Dec evening) instead of the preset's ``tick``;
+* ``projw``: the project's stage weights (q_pos 10, r_vel 1, q_terminal 200) instead of the
+  authors' (1, 1, 20; PoissonTRO ``inc/mpc_cbf.h``);
+* ``vmaxV``: ``controller.v_max`` = V m/s (the Go2's own limits, ``bridge.body_limits()``, still apply).
 
 ``hidden`` and ``shift1`` re-create the old loop's defects by patching the running process
 (diagnosis only; nothing in the package can be configured that way).
@@ -67,9 +72,17 @@ def main(argv: list[str]) -> int:
         mpc_osqp.RTIPlanner._shift = lambda self, xs, us, tau: shift(self, xs, us, 1.0)
     if "flux" in parts:
         cfg = cfg.replace(poisson=cfg.poisson.replace(forcing="average_flux"))
+    ctl = cfg.controller
+    if "frameplan" in parts:
+        ctl = ctl.replace(replan="frame")
+    if "projw" in parts:
+        ctl = ctl.replace(q_pos=10.0, r_vel=1.0, q_terminal=200.0)
     for p in parts:
         if p.startswith("push"):
             base = base.replace(release_speed=float(p[4:]))
+        if p.startswith("vmax"):
+            ctl = ctl.replace(v_max=float(p[4:]))
+    cfg = cfg.replace(controller=ctl)
     t0 = time.time()
     res = run_campaign(cfg, base, CampaignSpec(controllers=(controller,), trials=trials, seed=seed, record=False,
                                                pose_source="truth" if "truth" in parts else None))

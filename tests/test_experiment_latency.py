@@ -36,8 +36,8 @@ def _tagged_trial(config, duration_s=1.0):
                              if req.header.identity.api_id == Api.MOVE else None)
         real = ctx.pipeline.step
 
-        def tagged(stamp, image, pose, now=None, received=None):
-            cmd = real(stamp, image, pose, now=now, received=received)
+        def tagged(stamp, image, pose, now=None, received=None, plan=True):
+            cmd = real(stamp, image, pose, now=now, received=received, plan=plan)
             k = int(round(stamp * config.camera.fps))
             used_poses[k] = tuple(pose)
             return type(cmd)(cmd.capture_stamp, np.array([STEP * (k + 1), 0.0]), "solved", cmd.h, cmd.plan, 0.0,

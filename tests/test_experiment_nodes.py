@@ -260,3 +260,51 @@ def test_node_path_gives_the_in_process_commands():
         assert np.array_equal(a.u, b.u) and np.array_equal(a.plan, b.plan), k
         assert a.h == b.h or (np.isnan(a.h) and np.isnan(b.h)), k
         assert sink.submitted[k] == (float(a.u[0]), float(a.u[1]), not a.fresh), k
+
+
+def test_planner_node_replans_between_messages_under_replan_tick():
+    """controller.replan: tick: one perception message updates h; every later step re-plans from
+    the pose at that instant (the plan starts there, xi_0 = x_k) and is submitted; no step before
+    the first field."""
+    from bridge.transport import open_session, session_config
+    from go2_safety.config import load_config
+    from go2_safety.experiment.dodgeball import loopback_endpoint
+    from go2_safety.experiment.nodes import PerceptionNode, PlannerNode
+    from go2_safety.experiment.replay import replay_config
+    from go2_safety.pose import PoseSample
+    from go2_safety.recording import RecordingReader
+
+    reader = RecordingReader(SHIPPED)
+    base = load_config(ROOT / "configs" / "sim.yaml")
+    cfg = replay_config(base.replace(controller=base.controller.replace(replan="tick")), reader, "/camera/image")
+    (msg,) = list(reader.messages(["/camera/image"], end=0.01))
+
+    class MovingPose:
+        current = (1.75, 2.75, 0.0)
+
+        def for_frame(self, stamp, received, payload, now):
+            return PoseSample(now, *self.current, "test")
+
+    ep = loopback_endpoint()
+    bcfg = cfg.bridge.replace(listen=(ep,), connect=())
+    clock, sink, pose = _Clock(), _Sink(), MovingPose()
+    planner_session = open_session(session_config(bcfg))
+    camera_session = open_session(session_config(bcfg, listen=(), connect=(ep,)))
+    try:
+        planner = PlannerNode(cfg, planner_session, sink, pose=pose, monotonic=clock)
+        perception = PerceptionNode(cfg, camera_session, monotonic=clock)
+        assert planner.step(0.0) is None  # no field yet: nothing planned
+        perception.step(0.0, bytes(msg.message.data), pose.current)
+        assert planner.wait_received(1, 10.0)
+        cmds = []
+        for k, p in enumerate([(1.75, 2.75, 0.0), (1.72, 2.70, 0.0), (1.70, 2.65, 0.0)]):
+            pose.current = p
+            clock.t = 0.01 * k
+            cmds.append(planner.step(clock.t))
+    finally:
+        camera_session.close()
+        planner_session.close()
+    assert all(c is not None and c.fresh for c in cmds), [c and c.status for c in cmds]
+    for c, p in zip(cmds, [(1.75, 2.75), (1.72, 2.70), (1.70, 2.65)]):
+        assert np.allclose(c.plan[0], p, atol=1e-6)
+    assert len(sink.submitted) == 3

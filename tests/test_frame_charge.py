@@ -30,8 +30,9 @@ class _Pipeline:
 
     def __init__(self, threads: int, burn_s: float) -> None:
         self.workers, self.burn_s = Workers(threads), burn_s
+        self.planning = SimpleNamespace(field=None, field_stamp=-np.inf)
 
-    def step(self, stamp, jpeg, pose, now=None, received=None):
+    def step(self, stamp, jpeg, pose, now=None, received=None, plan=True):
         self.workers.run(lambda slot, stride: burn_cpu(self.burn_s), self.workers.threads)
         return SimpleNamespace(u=np.zeros(2), timings_ms={"total": 0.0})
 

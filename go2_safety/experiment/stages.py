@@ -100,7 +100,11 @@ class PlanningStep(Protocol):
     """Perception message + robot pose -> command (the field builder, then the planner, with the safety rules)."""
 
     def step(self, p: ObstacleLayers, robot_pose: Pose, now: float,
-             timings: dict[str, float] | None = None) -> CommandMsg:
+             timings: dict[str, float] | None = None, plan: bool = True) -> CommandMsg:
+        ...
+
+    def plan(self, field, field_stamp: float, robot_pose: Pose, now: float) -> CommandMsg:
+        """The planner alone on a given field (``controller.replan: tick``)."""
         ...
 
 
