@@ -16,7 +16,8 @@ the bridge sends it on its next Move tick, and the simulated Go2 acts
 ``bridge.sim.latency_s`` after receipt. With ``controller.replan: tick`` the frames only
 update h, and the planner runs at every Move tick from the pose source's estimate for that
 tick on the newest h done by then; its command goes out on the next tick (the authors' Go2
-code re-solves its MPC on a timer between frames, :class:`~go2_safety.experiment.frame_loop.TickPlanner`). The simulation is lock-stepped
+code re-solves its MPC on a timer between frames;
+:class:`~go2_safety.experiment.frame_loop.TickPlanner`). The simulation is lock-stepped
 (:class:`bridge.Lockstep`) over the real Zenoh wire, one step between consecutive boundaries
 of the merged timeline of the camera's captures and the bridge's Move ticks at
 ``bridge.rate_hz`` (as the live guard streams them), so a command goes out at the first tick
@@ -62,8 +63,8 @@ from go2_safety.experiment.annotations import AnnotatedRecorder
 from go2_safety.experiment.frame_loop import FrameJob, FrameProcessor, FrameScheduler, TickJob, TickPlanner
 from go2_safety.experiment.outcome import TruthCheck, check_truth
 from go2_safety.experiment.pipeline import Pipeline
-from go2_safety.experiment.stages import CommandMsg
 from go2_safety.experiment.report import FIG5_TIMES
+from go2_safety.experiment.stages import CommandMsg
 from go2_safety.experiment.timeline import FrameTiming, PoseHistory, boundaries
 from go2_safety.experiment.trial_log import TrialLog
 from go2_safety.pose.natnet_server import SimMotive
