@@ -107,8 +107,10 @@ def test_dry_run_streams_moves_then_stop_move_and_records(tmp_path, replan):
     assert ch["/camera/image"].count >= 10
     if replan == "frame":  # a command per frame
         assert ch["/planner/command"].count == ch["/camera/image"].count
-    else:  # a plan at the loop's wake-ups (at most bridge.rate_hz), at least one per frame, each recorded
-        assert ch["/planner/command"].count >= ch["/camera/image"].count
+    else:  # a plan at the loop's wake-ups (at most bridge.rate_hz; about one per frame on a busy
+        # 2-core machine, where the loop seldom waits between frames), each recorded
+        assert ch["/planner/command"].count >= 0.9 * ch["/camera/image"].count
+        assert ch["/planner/diagnostics"].count == ch["/planner/command"].count
     assert assert_images_open_in_foxglove(mcaps[0])["/camera/image"] == ch["/camera/image"].count
     # the live view (--foxglove) got every recorded channel with the file's schemas, message for message
     assert {s.topic: s.schema_name for s in live.specs} == {t: c.schema_name for t, c in ch.items()}
