@@ -143,7 +143,7 @@ class AnnotatedRecorder:
         # Entities with fixed ids, written every frame (possibly empty), so nothing stale stays on screen.
         centroids = np.zeros((0, 2)) if p is None else np.asarray(p.centroids, dtype=float).reshape(-1, 2)
         plan = cmd.plan if cmd.plan.shape[0] > 1 else np.array([[x, y], [x, y]])
-        want_scene = rec.wants("/scene")
+        want_scene, resid = rec.wants("/scene"), None
         if want_scene or rec.wants("/camera/annotations"):  # (a file wants everything)
             resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
             active = np.flatnonzero(resid <= ACTIVE_TOL)
@@ -160,11 +160,12 @@ class AnnotatedRecorder:
         rec.write_json("/robot/velocity", stamp, {"stamp": stamp, "vx": vx_m, "vy": vy_m, "speed": float(np.hypot(vx_m, vy_m)),
                                                    "source": "successive poses"}, VELOCITY_SCHEMA)
         if with_command:
-            self._command(stamp, cmd, field, capture)
+            self._command(stamp, cmd, field, capture, resid)
 
-    def _command(self, stamp: float, cmd, field, capture: float | None = None) -> None:
+    def _command(self, stamp: float, cmd, field, capture: float | None = None, resid=None) -> None:
         """/planner/command and /planner/diagnostics at log time ``stamp`` [s]; ``capture``: the
-        answered frame's capture time (default: the command's own stamp)."""
+        answered frame's capture time (default: the command's own stamp); ``resid``: the plan's
+        DCBF residuals at ``stamp`` when the frame already computed them."""
         rec = self.rec
         capture = float(cmd.capture_stamp) if capture is None else capture
         rec.write_json("/planner/command", stamp, {"stamp": capture, "vx": float(cmd.u[0]), "vy": float(cmd.u[1]),
@@ -172,7 +173,8 @@ class AnnotatedRecorder:
                                                     "status": cmd.status}, COMMAND_SCHEMA)
         if not rec.wants("/planner/diagnostics"):
             return
-        resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
+        if resid is None:
+            resid = dcbf_residuals(field, cmd.plan, stamp, self.config.controller.dt, self.alpha)
         active = np.flatnonzero(resid <= ACTIVE_TOL)
         rec.write_json("/planner/diagnostics", stamp, {
             "stamp": capture, "controller": self.controller, "alpha": self.alpha, "h": _finite(cmd.h),
