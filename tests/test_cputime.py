@@ -9,20 +9,29 @@ from _cpu import burn_cpu
 from go2_safety import cputime
 
 
-def test_a_region_counts_once_at_its_slowest_thread():
+def _still_clocks(monkeypatch) -> None:
+    """The OS clocks held still, so that only the regions' bookkeeping moves the critical clocks
+    (the process clock also runs for the other threads a test session leaves running)."""
+    monkeypatch.setattr(time, "process_time", lambda: 100.0)
+    monkeypatch.setattr(time, "thread_time", lambda: 50.0)
+
+
+def test_a_region_counts_once_at_its_slowest_thread(monkeypatch):
     """Caller 2 ms, helpers 5 ms and 1 ms: 2 + 5 + 1 - 5 = 3 ms less on the process clock, and the
-    caller waited 5 - 2 = 3 ms for the slowest (tolerance 50 us: the clocks run between two reads)."""
-    p0, t0 = time.process_time() - cputime.critical_process_time(), cputime.critical_thread_time() - time.thread_time()
+    caller waited 5 - 2 = 3 ms for the slowest (tolerance 50 us)."""
+    _still_clocks(monkeypatch)
+    p0, t0 = cputime.critical_process_time(), cputime.critical_thread_time()
     cputime.record_parallel(0.002, (0.005, 0.001))
-    p1, t1 = time.process_time() - cputime.critical_process_time(), cputime.critical_thread_time() - time.thread_time()
-    assert abs((p1 - p0) - 0.003) < 5e-5  # subtracted from the process clock
+    p1, t1 = cputime.critical_process_time(), cputime.critical_thread_time()
+    assert abs((p0 - p1) - 0.003) < 5e-5  # subtracted from the process clock
     assert abs((t1 - t0) - 0.003) < 5e-5  # added to the calling thread's clock
 
 
-def test_no_helpers_changes_nothing():
-    p0 = time.process_time() - cputime.critical_process_time()
+def test_no_helpers_changes_nothing(monkeypatch):
+    _still_clocks(monkeypatch)
+    p0 = cputime.critical_process_time()
     cputime.record_parallel(0.004, ())
-    assert abs((time.process_time() - cputime.critical_process_time()) - p0) < 5e-5
+    assert abs(cputime.critical_process_time() - p0) < 5e-5
 
 
 def test_real_threads_a_region_is_charged_its_slowest_thread():
